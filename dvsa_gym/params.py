@@ -1,0 +1,304 @@
+"""Physical parameters of the DVSA joint, in SI units.
+
+Every constant lives in exactly one field of :class:`DVSAParams`, with its unit and its source
+next to it. The choices behind the ``paper`` preset (Table 2's swapped labels, the level set, the
+contact environment, the motor torque limit) are derived in ``docs/model.md`` ("Parameter
+decisions"). Degrees are converted to radians here, at the edge, and nowhere else.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+from dataclasses import dataclass
+
+DEG = math.pi / 180.0
+"""One degree in radians (unit conversion used only at the edges)."""
+
+PAPER_STIFFNESS_MIN = 3.61 * 180.0 / math.pi
+"""Table 1, lower end of the stiffness range: 3.61 Nm/deg, all four branches off [Nm/rad]."""
+PAPER_STIFFNESS_MAX = 650.31 * 180.0 / math.pi
+"""Table 1, upper end of the stiffness range: 650.31 Nm/deg, all four branches on [Nm/rad]."""
+NUM_BRANCHES = 4
+"""Sec. 2.1: the flexure frame has four parallel-beam branches, each "on" or "off"."""
+
+
+@dataclass(frozen=True)
+class DVSAParams:
+    """Parameters of the two-mass DVSA model (docs/model.md, Eqs. M1-M3).
+
+    All fields are SI: kg m^2, Nm s/rad, Nm/rad, Nm, rad, s. Each field names its source.
+    """
+
+    motor_inertia: float = 5.25e-6
+    """J_m [kg m^2], rotor inertia on the motor side of the gearbox. Table 2 (value labelled J_m)."""
+    load_inertia: float = 0.0225
+    """J_l [kg m^2], load-side inertia. Table 2 (value labelled J_l)."""
+    motor_damping: float = 4.5356e-6
+    """B_m [Nm s/rad], motor-side viscous friction. Table 2 lists 4.5356e-6 as "B_l"; we assign it
+    to the motor because J_m/B_m = 1.16 s is a plausible motor time constant while
+    5.25e-6/0.4697 = 11 us is not (docs/model.md, decision D1)."""
+    load_damping: float = 0.4697
+    """B_l [Nm s/rad], load-side viscous friction (J_l/B_l = 48 ms). Table 2, swapped label (D1)."""
+    gear_ratio: float = 20.0
+    """N [-], reduction ratio motor -> flexure. Table 2."""
+    branch_stiffness_off: float = PAPER_STIFFNESS_MIN / NUM_BRANCHES
+    """k_off [Nm/rad], one branch with its block out: 3.61/4 Nm/deg (Table 1, Eq. 1, identical
+    branches assumed, D2)."""
+    branch_stiffness_on: float = PAPER_STIFFNESS_MAX / NUM_BRANCHES
+    """k_on [Nm/rad], one branch with its block in: 650.31/4 Nm/deg (Table 1, Eq. 1, D2)."""
+    branches_on_per_level: tuple[int, ...] = (0, 1, 2, 4)
+    """Number of branches "on" at each stiffness level, lowest first. Four levels as in the paper
+    (Fig. 7); of the five sums that four on/off branches allow we drop three-on, so that the
+    three upper levels double in stiffness (165, 327, 650 Nm/deg), D2."""
+    level_stiffness_scale: tuple[float, ...] = ()
+    """Optional per-level multiplicative stiffness factors (used by parameter randomization and
+    mismatch studies); empty means all 1.0."""
+    env_inertia: float = 0.0
+    """J_e [kg m^2], environment inertia in contact. Sec. 3.2: J_e = 0."""
+    env_damping_ratio: float = 5.0
+    """B_e / B_l [-] in contact. Sec. 3.2 and Sec. 5: B_e = 5 B_l."""
+    env_stiffness: float = 200.0
+    """K_e [Nm/rad], environment stiffness in contact. Sec. 3.2 gives K_e = 200; Sec. 5's
+    "k_n = 10k" would tie the environment to the actuator's own level, so we keep 200 (D3)."""
+    motor_torque_limit: float = 0.5
+    """tau_max [Nm], peak motor torque (motor side). Not in the paper; our choice (D4): twice the
+    0.25 Nm that the paper's largest reference (5 Nm at the joint, N = 20) needs in steady state."""
+    motor_no_load_speed: float = 600.0
+    """omega_0 [rad/s], motor speed at which available torque falls to zero (torque-speed line,
+    used only when motor saturation is on). Our choice (D4), typical of a small BLDC motor."""
+    deflection_limit: float = 11.46 * DEG
+    """|z_1| limit [rad], mechanical range of deflection. Table 1: 0 to 11.46 deg."""
+    switch_duration: float = 0.1
+    """T_sw [s], time for a stiffness change (block in or out). Sec. 2.1 and Table 1."""
+    switch_deflection_threshold: float = 0.05 * DEG
+    """|z_1| [rad] below which a switch may start; above it the loaded beam pinches the block.
+    Our choice (D5): 0.05 deg, i.e. 0.18 Nm at the softest and 32 Nm at the stiffest level."""
+    switch_stages: int = 10
+    """Number of piecewise-constant stiffness stages during a switch (D5)."""
+
+    def __post_init__(self) -> None:
+        positive = {
+            "motor_inertia": self.motor_inertia,
+            "load_inertia": self.load_inertia,
+            "gear_ratio": self.gear_ratio,
+            "branch_stiffness_off": self.branch_stiffness_off,
+            "branch_stiffness_on": self.branch_stiffness_on,
+            "motor_torque_limit": self.motor_torque_limit,
+            "motor_no_load_speed": self.motor_no_load_speed,
+            "deflection_limit": self.deflection_limit,
+            "switch_duration": self.switch_duration,
+            "switch_deflection_threshold": self.switch_deflection_threshold,
+        }
+        non_negative = {
+            "motor_damping": self.motor_damping,
+            "load_damping": self.load_damping,
+            "env_inertia": self.env_inertia,
+            "env_damping_ratio": self.env_damping_ratio,
+            "env_stiffness": self.env_stiffness,
+        }
+        for name, value in positive.items():
+            if not (isinstance(value, int | float) and math.isfinite(value) and value > 0):
+                raise ValueError(f"DVSAParams.{name} must be a finite number > 0, got {value!r}")
+        for name, value in non_negative.items():
+            if not (isinstance(value, int | float) and math.isfinite(value) and value >= 0):
+                raise ValueError(f"DVSAParams.{name} must be a finite number >= 0, got {value!r}")
+        levels = self.branches_on_per_level
+        if len(levels) < 1 or any(
+            not isinstance(n, int) or not 0 <= n <= NUM_BRANCHES for n in levels
+        ):
+            raise ValueError(
+                "DVSAParams.branches_on_per_level must be a non-empty tuple of ints in "
+                f"[0, {NUM_BRANCHES}], got {levels!r}"
+            )
+        if list(levels) != sorted(set(levels)):
+            raise ValueError(
+                f"DVSAParams.branches_on_per_level must be strictly increasing, got {levels!r}"
+            )
+        scale = self.level_stiffness_scale
+        if scale and (
+            len(scale) != len(levels) or any(not (math.isfinite(s) and s > 0) for s in scale)
+        ):
+            raise ValueError(
+                "DVSAParams.level_stiffness_scale must be empty or hold one finite factor > 0 per "
+                f"level ({len(levels)}), got {scale!r}"
+            )
+        if not (isinstance(self.switch_stages, int) and self.switch_stages >= 1):
+            raise ValueError(
+                f"DVSAParams.switch_stages must be an int >= 1, got {self.switch_stages!r}"
+            )
+        if self.branch_stiffness_on < self.branch_stiffness_off:
+            raise ValueError(
+                "DVSAParams.branch_stiffness_on must be >= branch_stiffness_off, got "
+                f"{self.branch_stiffness_on} < {self.branch_stiffness_off}"
+            )
+
+    @property
+    def num_levels(self) -> int:
+        """Number of discrete stiffness levels."""
+        return len(self.branches_on_per_level)
+
+    @property
+    def level_stiffness(self) -> tuple[float, ...]:
+        """K of each level [Nm/rad], Eq. (1): K = sum_i K_i over the four branches."""
+        scale = self.level_stiffness_scale or (1.0,) * self.num_levels
+        return tuple(
+            s * (n * self.branch_stiffness_on + (NUM_BRANCHES - n) * self.branch_stiffness_off)
+            for n, s in zip(self.branches_on_per_level, scale, strict=True)
+        )
+
+    @property
+    def env_damping(self) -> float:
+        """B_e [Nm s/rad] in contact: env_damping_ratio * B_l (Sec. 3.2)."""
+        return self.env_damping_ratio * self.load_damping
+
+    def resonance_frequency(self, level: int, contact: bool = False) -> float:
+        """Undamped two-mass resonance of a level [Hz] (docs/model.md, Eq. M7)."""
+        stiffness = self.level_stiffness[level]
+        load = self.load_inertia + (self.env_inertia if contact else 0.0)
+        reflected_motor = self.gear_ratio**2 * self.motor_inertia
+        if contact:
+            # Locked-load limit of the contact case is handled by the full eigenvalue problem;
+            # this closed form is for the free case only.
+            raise ValueError("resonance_frequency closed form is for contact=False only")
+        omega = math.sqrt(stiffness * (1.0 / load + 1.0 / reflected_motor))
+        return omega / (2.0 * math.pi)
+
+    def replace(self, **changes: object) -> DVSAParams:
+        """A copy with some fields changed (validated again)."""
+        return dataclasses.replace(self, **changes)
+
+
+PRESETS: dict[str, DVSAParams] = {"paper": DVSAParams()}
+"""Named parameter sets. ``paper``: Tables 1 and 2 with decisions D1-D5 of docs/model.md."""
+
+
+def preset(name: str) -> DVSAParams:
+    """The named parameter preset; raises ValueError listing the choices for an unknown name."""
+    try:
+        return PRESETS[name]
+    except KeyError:
+        raise ValueError(
+            f"unknown parameter preset {name!r}; choose one of {sorted(PRESETS)}"
+        ) from None
+
+
+@dataclass(frozen=True)
+class NonIdealities:
+    """Switchable non-idealities of the real hardware (docs/model.md, "Non-idealities").
+
+    ``NonIdealities.ideal()`` turns all of them off; ``NonIdealities.realistic()`` is the default
+    of the env. Magnitudes are our choices, documented with their reasoning in docs/model.md.
+    """
+
+    motor_saturation: bool = True
+    """Limit the motor torque to the torque-speed envelope tau_max (1 - |omega_m|/omega_0)."""
+    coulomb_friction: float = 0.005
+    """F_c [Nm], motor-side Coulomb friction, 1 % of tau_max (0 disables)."""
+    friction_smoothing_speed: float = 0.5
+    """omega_s [rad/s] of the tanh regularisation of Coulomb friction."""
+    deflection_noise_std: float = 2.0e-6
+    """sigma [rad] of white noise on the measured deflection (encoder pair; 0 disables)."""
+    deflection_resolution: float = 2.0 * math.pi / 2**23
+    """q [rad], quantization step of the measured deflection: one count of a 23-bit load-side
+    absolute encoder (0 disables)."""
+    velocity_noise_std: float = 1.0e-3
+    """sigma [rad/s] of white noise on measured motor and load velocities (0 disables)."""
+    actuation_delay: bool = True
+    """Apply each motor command one control period late."""
+    param_randomization: float = 0.0
+    """Per-episode +/- fraction for J_m, J_l, B_m, B_l and each level's K (0 disables)."""
+
+    def __post_init__(self) -> None:
+        for name in (
+            "coulomb_friction",
+            "deflection_noise_std",
+            "deflection_resolution",
+            "velocity_noise_std",
+        ):
+            value = getattr(self, name)
+            if not (math.isfinite(value) and value >= 0):
+                raise ValueError(f"NonIdealities.{name} must be finite and >= 0, got {value!r}")
+        if not (math.isfinite(self.friction_smoothing_speed) and self.friction_smoothing_speed > 0):
+            raise ValueError(
+                "NonIdealities.friction_smoothing_speed must be > 0, got "
+                f"{self.friction_smoothing_speed!r}"
+            )
+        if not (0.0 <= self.param_randomization < 1.0):
+            raise ValueError(
+                "NonIdealities.param_randomization must be in [0, 1), got "
+                f"{self.param_randomization!r}"
+            )
+
+    @classmethod
+    def ideal(cls) -> NonIdealities:
+        """Everything off: the nominal linear model with exact measurements."""
+        return cls(
+            motor_saturation=False,
+            coulomb_friction=0.0,
+            deflection_noise_std=0.0,
+            deflection_resolution=0.0,
+            velocity_noise_std=0.0,
+            actuation_delay=False,
+            param_randomization=0.0,
+        )
+
+    @classmethod
+    def realistic(cls, param_randomization: float = 0.0) -> NonIdealities:
+        """All hardware effects on, with the documented magnitudes."""
+        return cls(param_randomization=param_randomization)
+
+    @property
+    def is_ideal(self) -> bool:
+        """True when every effect is off."""
+        return self == NonIdealities.ideal()
+
+
+NONIDEALITY_PRESETS = {
+    "ideal": NonIdealities.ideal(),
+    "realistic": NonIdealities.realistic(),
+    "training": NonIdealities.realistic(param_randomization=0.3),
+}
+"""Named non-ideality sets accepted by the env's ``nonidealities=`` argument."""
+
+
+def nonidealities_preset(name: str) -> NonIdealities:
+    """The named non-ideality preset; raises ValueError listing the choices."""
+    try:
+        return NONIDEALITY_PRESETS[name]
+    except KeyError:
+        raise ValueError(
+            f"unknown nonidealities preset {name!r}; choose one of {sorted(NONIDEALITY_PRESETS)}"
+        ) from None
+
+
+def randomized(params: DVSAParams, fraction: float, rng) -> DVSAParams:
+    """Draw a perturbed copy: J_m, J_l, B_m, B_l and each level's K times U(1-f, 1+f).
+
+    ``rng`` is a ``numpy.random.Generator`` (the env's ``np_random``); no global state is used.
+    """
+    if fraction == 0.0:
+        return params
+    factors = rng.uniform(1.0 - fraction, 1.0 + fraction, size=4 + params.num_levels)
+    base_scale = params.level_stiffness_scale or (1.0,) * params.num_levels
+    return params.replace(
+        motor_inertia=params.motor_inertia * float(factors[0]),
+        load_inertia=params.load_inertia * float(factors[1]),
+        motor_damping=params.motor_damping * float(factors[2]),
+        load_damping=params.load_damping * float(factors[3]),
+        level_stiffness_scale=tuple(
+            float(b * f) for b, f in zip(base_scale, factors[4:], strict=True)
+        ),
+    )
+
+
+__all__ = [
+    "DEG",
+    "DVSAParams",
+    "NonIdealities",
+    "PRESETS",
+    "NONIDEALITY_PRESETS",
+    "preset",
+    "nonidealities_preset",
+    "randomized",
+]
