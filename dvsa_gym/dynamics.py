@@ -174,8 +174,9 @@ class StrictFeedbackCoefficients:
     def as_array(self) -> np.ndarray:
         """[theta_0, ..., theta_4] stacked on the last axis."""
         return np.stack(
-            np.broadcast_arrays(self.theta_0, self.theta_1, self.theta_2, self.theta_3,
-                                self.theta_4),
+            np.broadcast_arrays(
+                self.theta_0, self.theta_1, self.theta_2, self.theta_3, self.theta_4
+            ),
             axis=-1,
         )
 

@@ -16,6 +16,7 @@ Order of operations in one control period (docs/model.md, "One control period"):
 
 from __future__ import annotations
 
+from collections.abc import Sequence
 from dataclasses import dataclass
 
 import numpy as np
@@ -66,9 +67,7 @@ class Simulator:
         if not (isinstance(num_envs, int) and num_envs >= 1):
             raise ValueError(f"num_envs must be an int >= 1, got {num_envs!r}")
         if not (np.isfinite(control_period) and 0 < control_period <= 0.01):
-            raise ValueError(
-                f"control_period must be in (0, 0.01] s, got {control_period!r}"
-            )
+            raise ValueError(f"control_period must be in (0, 0.01] s, got {control_period!r}")
         self.params = params
         self.nonidealities = nonidealities
         self.control_period = float(control_period)
@@ -82,7 +81,8 @@ class Simulator:
         self._G = np.concatenate([self._nominal.A_d, self._nominal.B_d], axis=-1)[None]
         self._cached_transition: np.ndarray | None = None
         self._any_switching = False
-        self._noise_left = 0
+        self._noise_left = np.zeros(n, dtype=np.intp)
+        self._noise_block = np.zeros((n, self._NOISE_BLOCK, 3))
         self._K = self._nominal.stiffness[None]
         self._table_row = np.zeros(n, dtype=np.intp)
         self.state = np.zeros((n, dynamics.STATE_DIM))
@@ -100,15 +100,17 @@ class Simulator:
     # ------------------------------------------------------------------ reset
     def reset(
         self,
-        rng: np.random.Generator,
+        rngs: Sequence[np.random.Generator],
         initial_level: np.ndarray | int = 0,
         initial_contact: np.ndarray | bool = False,
         mask: np.ndarray | None = None,
     ) -> None:
         """Put the joints selected by ``mask`` (all if None) at rest, undeflected.
 
-        With ``param_randomization`` > 0 each selected joint draws new true parameters from
-        ``rng`` (J_m, J_l, B_m, B_l and each level's K times U(1 - f, 1 + f)).
+        ``rngs`` holds one Generator per joint (row i draws only from ``rngs[i]``, so N joints
+        equal N single joints seeded alike). With ``param_randomization`` > 0 each selected
+        joint draws new true parameters (J_m, J_l, B_m, B_l and each level's K times
+        U(1 - f, 1 + f)).
         """
         n = self.num_envs
         mask = np.ones(n, dtype=bool) if mask is None else np.asarray(mask, dtype=bool)
@@ -129,24 +131,27 @@ class Simulator:
         self.time[mask] = 0.0
         self._any_switching = bool(self.switching.any())
         self._cached_transition = None
-        self._noise_left = 0
+        self._noise_left[mask] = 0
         fraction = self.nonidealities.param_randomization
         if fraction > 0.0:
-            self._randomize(rng, np.flatnonzero(mask), fraction)
+            self._randomize(rngs, np.flatnonzero(mask), fraction)
 
-    def _randomize(self, rng: np.random.Generator, rows: np.ndarray, fraction: float) -> None:
+    def _randomize(
+        self, rngs: Sequence[np.random.Generator], rows: np.ndarray, fraction: float
+    ) -> None:
         if self._G.shape[0] == 1:  # switch from the shared table to one table per joint
             n = self.num_envs
             self._G = np.repeat(self._G, n, axis=0)
             self._K = np.repeat(self._K, n, axis=0)
             self._table_row = np.arange(n)
-        drawn = [randomized(self.params, fraction, rng) for _ in rows]
+        drawn = [randomized(self.params, fraction, rngs[i]) for i in rows]
         K = np.stack([dynamics.stage_stiffness(p) for p in drawn])
         A = np.empty((len(rows), 2, K.shape[1], 4, 4))
         B = np.empty((len(rows), 2, K.shape[1], 4, 3))
         for i, p in enumerate(drawn):
-            A[i], B[i] = dynamics.continuous_matrices(p, np.broadcast_to(K[i], (2, K.shape[1])),
-                                                      np.array([False, True])[:, None])
+            A[i], B[i] = dynamics.continuous_matrices(
+                p, np.broadcast_to(K[i], (2, K.shape[1])), np.array([False, True])[:, None]
+            )
         A_d, B_d = dynamics.zoh(A, B, self.sim_period)
         self._G[rows] = np.concatenate([A_d, B_d], axis=-1)
         self._K[rows] = K
@@ -250,9 +255,10 @@ class Simulator:
 
         # 2. actuation delay
         if ni.actuation_delay:
-            command, self.pending_command = self.pending_command, np.asarray(
-                motor_command, dtype=float
-            ).copy()
+            command, self.pending_command = (
+                self.pending_command,
+                np.asarray(motor_command, dtype=float).copy(),
+            )
         else:
             command = np.asarray(motor_command, dtype=float)
         if command.shape != (n,):
@@ -303,21 +309,21 @@ class Simulator:
     # ------------------------------------------------------------------ sensors
     _NOISE_BLOCK = 256
 
-    def _noise(self, rng: np.random.Generator) -> np.ndarray:
-        """(3, N) scaled white noise for [z_1, w_m, w_l], drawn from ``rng`` in blocks of
-        256 periods (one Generator call per block keeps the single env fast)."""
-        if self._noise_left == 0:
+    def _noise(self, rngs: Sequence[np.random.Generator]) -> np.ndarray:
+        """(3, N) scaled white noise for [z_1, w_m, w_l]; row i draws from ``rngs[i]`` in
+        blocks of 256 periods (one Generator call per block keeps the single env fast)."""
+        empty = self._noise_left == 0
+        if np.count_nonzero(empty):
             ni = self.nonidealities
-            std = np.array([ni.deflection_noise_std, ni.velocity_noise_std,
-                            ni.velocity_noise_std])
-            block = rng.standard_normal((self._NOISE_BLOCK, 3, self.num_envs))
-            self._noise_block = block * std[None, :, None]
-            self._noise_left = self._NOISE_BLOCK
+            std = np.array([ni.deflection_noise_std, ni.velocity_noise_std, ni.velocity_noise_std])
+            for i in np.flatnonzero(empty):
+                self._noise_block[i] = rngs[i].standard_normal((self._NOISE_BLOCK, 3)) * std
+            self._noise_left[empty] = self._NOISE_BLOCK
         self._noise_left -= 1
-        return self._noise_block[self._noise_left]
+        return self._noise_block[self._rows, self._noise_left].T
 
-    def measure(self, rng: np.random.Generator) -> Measurement:
-        """Read the sensors (Eq. M10), drawing noise from ``rng``."""
+    def measure(self, rngs: Sequence[np.random.Generator]) -> Measurement:
+        """Read the sensors (Eq. M10); row i draws its noise from ``rngs[i]``."""
         ni, N = self.nonidealities, self.params.gear_ratio
         n = self.num_envs
         state = self.state
@@ -325,7 +331,7 @@ class Simulator:
         omega_m = state[:, W_M]
         omega_l = state[:, W_L]
         if ni.deflection_noise_std > 0.0 or ni.velocity_noise_std > 0.0:
-            noise = self._noise(rng)
+            noise = self._noise(rngs)
             z1 = z1 + noise[0]
             omega_m = omega_m + noise[1]
             omega_l = omega_l + noise[2]

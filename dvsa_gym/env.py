@@ -1,0 +1,203 @@
+"""``DVSA-Torque-v0``: torque control of a Discrete Variable Stiffness Actuator."""
+
+from __future__ import annotations
+
+from typing import Any
+
+import gymnasium as gym
+import numpy as np
+from gymnasium import spaces
+
+from dvsa_gym.params import DVSAParams, NonIdealities
+from dvsa_gym.scenarios import Scenario
+from dvsa_gym.task import WORST_STEP_REWARD, Task, TaskConfig
+
+
+def action_space(num_levels: int) -> spaces.Dict:
+    """The hybrid action: normalized motor torque (Box) and stiffness level (Discrete)."""
+    return spaces.Dict(
+        {
+            "motor": spaces.Box(-1.0, 1.0, shape=(1,), dtype=np.float32),
+            "stiffness": spaces.Discrete(num_levels),
+        }
+    )
+
+
+def observation_space(task: Task) -> spaces.Box:
+    low, high = task.layout.bounds(task.params.num_levels, np.inf)
+    return spaces.Box(low.astype(np.float32), high.astype(np.float32), dtype=np.float32)
+
+
+def validate_action(action: Any, num_envs: int, num_levels: int) -> tuple[np.ndarray, np.ndarray]:
+    """Check a (batched) Dict action; returns (motor (N,), level (N,)) or raises ValueError.
+
+    Motor commands outside [-1, 1] are allowed and clipped later (documented, Eq. A1);
+    NaN/inf, a wrong shape or a level outside [0, num_levels) raise.
+    """
+    if not isinstance(action, dict) or "motor" not in action or "stiffness" not in action:
+        raise ValueError(
+            "action must be a dict with keys 'motor' (normalized torque) and 'stiffness' "
+            f"(level), got {type(action).__name__}: {action!r}"
+        )
+    motor = np.asarray(action["motor"], dtype=np.float64)
+    expected = (1,) if num_envs == 1 else (num_envs, 1)
+    if motor.shape != expected and motor.size != num_envs:
+        raise ValueError(f"action['motor'] must have shape {expected}, got {motor.shape}")
+    motor = motor.reshape(num_envs)
+    if not np.isfinite(motor).all():
+        raise ValueError(f"action['motor'] must be finite, got {motor}")
+    level = np.asarray(action["stiffness"])
+    if level.size != num_envs:
+        raise ValueError(
+            f"action['stiffness'] must hold {num_envs} level(s), got shape {level.shape}"
+        )
+    level = level.reshape(num_envs)
+    if level.dtype.kind not in "iu":
+        if level.dtype.kind != "f" or not np.all(np.isfinite(level) & (level == np.round(level))):
+            raise ValueError(f"action['stiffness'] must be an integer level, got {level}")
+        level = level.astype(np.intp)
+    if np.any((level < 0) | (level >= num_levels)):
+        raise ValueError(f"action['stiffness'] must be in [0, {num_levels - 1}], got {level}")
+    return motor, level
+
+
+class DVSATorqueEnv(gym.Env):
+    r"""Track a joint-torque reference with a DVSA: motor -> four-branch flexure -> load.
+
+    ## Description
+    The two-mass model of Eqs. (M1)-(M3) in ``docs/model.md``: a motor (J_m, B_m) drives,
+    through an N = 20 gearbox, a flexure whose stiffness is one of four discrete levels
+    (3.61 ... 650.31 Nm/deg), connected to a load (J_l, B_l), optionally in contact with a stiff
+    environment (J_e, B_e, K_e). The controlled output is the joint torque
+    tau = K (theta_m / N - theta_l). A stiffness change takes 0.1 s and only starts while the
+    beam is nearly undeflected; a request under load is refused and reported. Each episode
+    follows a scenario (``docs/scenarios.md``): a torque reference, stiffness requests, contact
+    and disturbances.
+
+    ## Action Space
+    ``Dict({"motor": Box(-1, 1, (1,), float32), "stiffness": Discrete(4)})``. ``motor`` is the
+    motor torque command as a fraction of ``motor_torque_limit`` (0.5 Nm): u = a tau_max
+    (Eq. A1). Values outside [-1, 1] are clipped; NaN/inf raise ``ValueError``. ``stiffness`` is
+    the level sent to the mechanism (0 softest). :class:`dvsa_gym.wrappers.FlattenHybridAction`
+    and :class:`dvsa_gym.wrappers.FollowScenarioStiffness` give Box forms for SB3.
+
+    ## Observation Space
+    ``Box(13,)`` float32, SI units (Nm, rad, rad/s); all entries are what a real controller
+    measures or knows.
+
+    | Num | Observation                              | Min  | Max  |
+    |-----|------------------------------------------|------|------|
+    | 0   | torque reference now [Nm]                | -Inf | Inf  |
+    | 1-4 | torque reference at +1, +2, +5, +20 ms   | -Inf | Inf  |
+    | 5   | measured torque [Nm]                     | -Inf | Inf  |
+    | 6   | measured deflection z_1 [rad]            | -Inf | Inf  |
+    | 7   | measured deflection rate z_2 [rad/s]     | -Inf | Inf  |
+    | 8   | motor velocity [rad/s] (motor side)      | -Inf | Inf  |
+    | 9   | load velocity [rad/s]                    | -Inf | Inf  |
+    | 10  | current stiffness level                  | 0    | 3    |
+    | 11  | level requested by the scenario          | 0    | 3    |
+    | 12  | switch progress (0 when idle)            | 0    | 1    |
+
+    ## Rewards
+    Eq. (R1): r = -min(|tau - tau_ref| / 1 Nm, 1) - 0.01 (u / tau_max)^2 - 0.1 [switch refused],
+    so r is in [-1.11, 0] every step. Eq. (R2): a limit violation (termination) adds
+    -1.11 for every step left in the scenario, so ending early never pays.
+
+    ## Starting State
+    At rest and undeflected at the scenario's initial level and contact state. With
+    parameter randomization, J_m, J_l, B_m, B_l and each level's K are drawn per episode from
+    ``self.np_random``; ``scenario="random"`` draws a new scenario per episode the same way.
+
+    ## Episode End
+    Terminated: |deflection| beyond 11.46 deg (Table 1) or a non-finite state. Truncated: the
+    scenario's duration is reached.
+
+    ## Arguments
+    ``gymnasium.make("DVSA-Torque-v0", scenario="random", params="paper",
+    nonidealities="realistic", control_period=1e-4, substeps=1, preview_times=(...),
+    random_duration=2.0, render_mode=None)``; see :class:`dvsa_gym.task.TaskConfig` for each.
+    ``info`` holds the physical truth (SI): ``time_s``, ``torque``, ``torque_ref``,
+    ``motor_torque`` (as applied), ``deflection``, ``stiffness_level``, ``stiffness``,
+    ``switch_blocked``. ``env.unwrapped.params`` is the :class:`DVSAParams`.
+
+    ## Version History
+    * v0: initial release.
+    """
+
+    metadata = {"render_modes": ["rgb_array"], "render_fps": 10}
+
+    def __init__(
+        self,
+        scenario: str | Scenario = "random",
+        params: str | DVSAParams = "paper",
+        nonidealities: str | NonIdealities = "realistic",
+        control_period: float = 1e-4,
+        substeps: int = 1,
+        preview_times: tuple[float, ...] | None = None,
+        random_duration: float = 2.0,
+        render_mode: str | None = None,
+    ) -> None:
+        kwargs = {} if preview_times is None else {"preview_times": tuple(preview_times)}
+        self.config = TaskConfig(
+            scenario=scenario,
+            params=params,
+            nonidealities=nonidealities,
+            control_period=control_period,
+            substeps=substeps,
+            random_duration=random_duration,
+            **kwargs,
+        )
+        self.task = Task(self.config, num_envs=1)
+        self.params: DVSAParams = self.task.params
+        self.action_space = action_space(self.params.num_levels)
+        self.observation_space = observation_space(self.task)
+        if render_mode is not None and render_mode not in self.metadata["render_modes"]:
+            raise ValueError(
+                f"render_mode must be one of {self.metadata['render_modes']} or None, "
+                f"got {render_mode!r}"
+            )
+        self.render_mode = render_mode
+        self.reward_range = (WORST_STEP_REWARD * 1e9, 0.0)
+        self._history: list[tuple[float, float, float, int]] = []
+
+    @property
+    def scenario(self) -> Scenario:
+        """The scenario of the current episode."""
+        return self.task.scenario_of(0)
+
+    def reset(
+        self, *, seed: int | None = None, options: dict[str, Any] | None = None
+    ) -> tuple[np.ndarray, dict[str, Any]]:
+        super().reset(seed=seed)
+        self._rngs = [self.np_random]
+        self.task.reset([self.np_random])
+        self._history.clear()
+        obs = self.task.observation(self._rngs)[0].astype(np.float32)
+        info = self._info()
+        self._record(info)
+        return obs, info
+
+    def step(self, action: dict[str, Any]) -> tuple[np.ndarray, float, bool, bool, dict[str, Any]]:
+        motor, level = validate_action(action, 1, self.params.num_levels)
+        reward, terminated, truncated = self.task.step(motor, level)
+        obs = self.task.observation(self._rngs)[0].astype(np.float32)
+        info = self._info()
+        if self.render_mode is not None:
+            self._record(info)
+        return obs, float(reward[0]), bool(terminated[0]), bool(truncated[0]), info
+
+    def _info(self) -> dict[str, Any]:
+        return {key: value[0].item() for key, value in self.task.info().items()}
+
+    def _record(self, info: dict[str, Any]) -> None:
+        if self.render_mode is not None:
+            self._history.append(
+                (info["time_s"], info["torque"], info["torque_ref"], info["stiffness_level"])
+            )
+
+    def render(self) -> np.ndarray | None:
+        if self.render_mode != "rgb_array":
+            return None
+        from dvsa_gym.render import render_history
+
+        return render_history(self._history, self.params.num_levels)

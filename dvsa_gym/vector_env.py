@@ -1,0 +1,116 @@
+"""Native vector env: N DVSA joints stepped in one NumPy call per operation.
+
+Reached with ``gymnasium.make_vec("DVSA-Torque-v0", num_envs=N)`` (``vector_entry_point``). It
+runs the same :class:`dvsa_gym.task.Task` as the single env, so physics, reward and observation
+are written once. Env i is seeded with ``seed + i`` and draws only from its own Generator, so the
+N envs equal N single envs reset with seeds ``seed, seed + 1, ...``.
+"""
+
+from __future__ import annotations
+
+from typing import Any
+
+import numpy as np
+from gymnasium.utils import seeding
+from gymnasium.vector import AutoresetMode, VectorEnv
+from gymnasium.vector.utils import batch_space
+
+from dvsa_gym.env import action_space, observation_space, validate_action
+from dvsa_gym.params import DVSAParams, NonIdealities
+from dvsa_gym.scenarios import Scenario
+from dvsa_gym.task import Task, TaskConfig
+
+
+class DVSATorqueVectorEnv(VectorEnv):
+    """N copies of ``DVSA-Torque-v0`` (see :class:`dvsa_gym.env.DVSATorqueEnv` for the task).
+
+    Actions are the batched Dict ``{"motor": (N, 1), "stiffness": (N,)}``; observations are
+    (N, 13) float32; ``info`` holds the same keys as the single env as (N,) arrays.
+
+    Args:
+        num_envs: N.
+        autoreset_mode: ``AutoresetMode.NEXT_STEP`` (Gymnasium's default: the step after an
+            episode ends resets that env) or ``AutoresetMode.SAME_STEP`` (the env resets in the
+            step that ends it; the last observation is in ``info["final_obs"]``).
+        other arguments: as :class:`dvsa_gym.env.DVSATorqueEnv`.
+    """
+
+    def __init__(
+        self,
+        num_envs: int = 1,
+        scenario: str | Scenario = "random",
+        params: str | DVSAParams = "paper",
+        nonidealities: str | NonIdealities = "realistic",
+        control_period: float = 1e-4,
+        substeps: int = 1,
+        preview_times: tuple[float, ...] | None = None,
+        random_duration: float = 2.0,
+        autoreset_mode: AutoresetMode | str = AutoresetMode.NEXT_STEP,
+        render_mode: str | None = None,
+    ) -> None:
+        kwargs = {} if preview_times is None else {"preview_times": tuple(preview_times)}
+        self.config = TaskConfig(
+            scenario=scenario,
+            params=params,
+            nonidealities=nonidealities,
+            control_period=control_period,
+            substeps=substeps,
+            random_duration=random_duration,
+            **kwargs,
+        )
+        self.num_envs = num_envs
+        self.task = Task(self.config, num_envs=num_envs)
+        self.params = self.task.params
+        mode = AutoresetMode(autoreset_mode)
+        if mode == AutoresetMode.DISABLED:
+            raise ValueError("autoreset_mode must be NEXT_STEP or SAME_STEP, got DISABLED")
+        self.autoreset_mode = mode
+        self.metadata = {"autoreset_mode": mode, "render_modes": []}
+        self.render_mode = render_mode
+        self.single_action_space = action_space(self.params.num_levels)
+        self.single_observation_space = observation_space(self.task)
+        self.action_space = batch_space(self.single_action_space, num_envs)
+        self.observation_space = batch_space(self.single_observation_space, num_envs)
+        self._rngs = [seeding.np_random()[0] for _ in range(num_envs)]
+        self._needs_reset = np.zeros(num_envs, dtype=bool)
+        self._obs = np.empty((num_envs, self.task.layout.size))
+
+    def reset(
+        self, *, seed: int | list[int] | None = None, options: dict[str, Any] | None = None
+    ) -> tuple[np.ndarray, dict[str, Any]]:
+        if seed is not None:
+            seeds = [seed + i for i in range(self.num_envs)] if isinstance(seed, int) else seed
+            if len(seeds) != self.num_envs:
+                raise ValueError(f"seed list must have {self.num_envs} entries, got {len(seeds)}")
+            self._rngs = [seeding.np_random(s)[0] for s in seeds]
+            self._np_random, self._np_random_seed = seeding.np_random(seeds[0])
+        self.task.reset(self._rngs)
+        self._needs_reset[:] = False
+        return self._observe(), self.task.info()
+
+    def step(
+        self, actions: dict[str, Any]
+    ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, dict[str, Any]]:
+        motor, level = validate_action(actions, self.num_envs, self.params.num_levels)
+        task = self.task
+        reward, terminated, truncated = task.step(motor, level)
+        if self.autoreset_mode == AutoresetMode.NEXT_STEP and np.count_nonzero(self._needs_reset):
+            # Gymnasium's next-step autoreset: envs that ended last step start over now.
+            task.reset(self._rngs, self._needs_reset)
+            reward = np.where(self._needs_reset, 0.0, reward)
+            terminated = terminated & ~self._needs_reset
+            truncated = truncated & ~self._needs_reset
+        done = terminated | truncated
+        info = task.info()
+        if self.autoreset_mode == AutoresetMode.SAME_STEP and np.count_nonzero(done):
+            info["final_obs"] = self._observe().copy()
+            info["final_info"] = info.copy()
+            info["_final_obs"] = done.copy()
+            task.reset(self._rngs, done)
+            info.update(task.info())
+        else:
+            self._needs_reset = done
+        return self._observe(), reward, terminated, truncated, info
+
+    def _observe(self) -> np.ndarray:
+        return self.task.observation(self._rngs, self._obs).astype(np.float32)
