@@ -6,7 +6,8 @@ The equations are derived in ``docs/model.md``:
 - Eq. (M1) motor side   J_m th_m'' + B_m w_m = u_ms - K z_1 / N,
 - Eq. (M2) load side    J_n th_l'' + B_n w_l + K_e (th_l - th_c) = K z_1 + d_l,
 - Eq. (M3) output       tau = K z_1,  z_1 = th_m / N - th_l,
-- Eq. (M4) ZOH          x[k+1] = A_d x[k] + B_d w[k],  exp([[A, B], [0, 0]] dt) = [[A_d, B_d], [0, I]],
+- Eq. (M4) ZOH          x[k+1] = A_d x[k] + B_d w[k],
+                         exp([[A, B], [0, 0]] dt) = [[A_d, B_d], [0, I]],
 - Eq. (M5) strict-feedback coefficients theta_0 ... theta_4.
 
 Notation: state x = [th_m, w_m, th_l, w_l] (rad, rad/s; motor angle on the motor side of the

@@ -31,7 +31,7 @@ class DVSAParams:
     """
 
     motor_inertia: float = 5.25e-6
-    """J_m [kg m^2], rotor inertia on the motor side of the gearbox. Table 2 (value labelled J_m)."""
+    """J_m [kg m^2], rotor inertia on the motor side of the gearbox. Table 2 (labelled J_m)."""
     load_inertia: float = 0.0225
     """J_l [kg m^2], load-side inertia. Table 2 (value labelled J_l)."""
     motor_damping: float = 4.5356e-6

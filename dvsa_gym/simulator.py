@@ -325,7 +325,6 @@ class Simulator:
     def measure(self, rngs: Sequence[np.random.Generator]) -> Measurement:
         """Read the sensors (Eq. M10); row i draws its noise from ``rngs[i]``."""
         ni, N = self.nonidealities, self.params.gear_ratio
-        n = self.num_envs
         state = self.state
         z1 = state[:, TH_M] / N - state[:, TH_L]
         omega_m = state[:, W_M]
