@@ -840,17 +840,27 @@ class ScenarioBatch:
         the first segment, each segment until the next one starts.
         """
         t = self._times(t, (1, 2))
+        return self.reference_rows(None, t)
+
+    def reference_rows(self, subset: np.ndarray | None, t: np.ndarray) -> np.ndarray:
+        """As :meth:`reference` for the rows ``subset`` (int indices; None = all rows) only:
+        ``t`` has shape (len(subset),) or (len(subset), k). Used for partial window refills."""
+        t = np.asarray(t, dtype=float)
+        n = self.num_envs if subset is None else len(subset)
+        if t.ndim not in (1, 2) or t.shape[0] != n:
+            raise ValueError(f"t must have shape ({n},) or ({n}, k), got {t.shape}")
         shape = t.shape
-        t = t.reshape(self.num_envs, -1)
-        starts = self._piece_start
+        t = t.reshape(n, -1)
+        starts = self._piece_start if subset is None else self._piece_start[:, subset]
+        row_base = self._row_base if subset is None else self._row_base[subset]
         earliest, latest = (t[:, 0], t[:, 0]) if t.shape[1] == 1 else (t.min(1), t.max(1))
         first = (starts <= earliest).sum(axis=0)
         straddled = (starts <= latest).sum(axis=0) - first
         # Which terms of Eq. (S5) the pieces that each row's times reach use.
-        base = self._row_base + first
-        slope = np.zeros(self.num_envs, dtype=bool)
-        wave = np.zeros(self.num_envs, dtype=bool)
-        sweep = np.zeros(self.num_envs, dtype=bool)
+        base = row_base + first
+        slope = np.zeros(n, dtype=bool)
+        wave = np.zeros(n, dtype=bool)
+        sweep = np.zeros(n, dtype=bool)
         _, a1, A, _, _, b2 = self._flat
         for q in range(int(straddled.max()) + 1):
             piece = base + np.minimum(q, straddled)
@@ -865,7 +875,7 @@ class ScenarioBatch:
                 rows = np.flatnonzero(((straddled == 0) == steady) & (wave == with_wave))
                 if rows.size == 0:
                     continue
-                everything = rows.size == self.num_envs
+                everything = rows.size == n
                 t_rows = t if everything else t[rows]
                 index = base[rows, None]
                 if not steady:

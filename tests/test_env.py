@@ -1,0 +1,202 @@
+"""Specification of DVSA-Torque-v0: Gymnasium API, wrappers, seeding, vector env, bad input."""
+
+import subprocess
+import sys
+
+import gymnasium as gym
+import numpy as np
+import pytest
+from gymnasium.utils.env_checker import check_env as gym_check_env
+from stable_baselines3.common.env_checker import check_env as sb3_check_env
+
+import dvsa_gym  # noqa: F401
+from dvsa_gym.env import DVSATorqueEnv
+from dvsa_gym.params import DVSAParams
+from dvsa_gym.wrappers import FlattenHybridAction, FollowScenarioStiffness
+
+INFO_KEYS = {
+    "time_s",
+    "torque",
+    "torque_ref",
+    "motor_torque",
+    "deflection",
+    "stiffness_level",
+    "stiffness",
+    "switch_blocked",
+}
+
+
+def test_gymnasium_env_checker_passes():
+    gym_check_env(DVSATorqueEnv(), skip_render_check=True)
+
+
+@pytest.mark.parametrize("wrapper", [FlattenHybridAction, FollowScenarioStiffness])
+def test_sb3_env_checker_passes_on_each_box_form(wrapper):
+    sb3_check_env(wrapper(DVSATorqueEnv()), warn=True)
+
+
+def test_make_works_in_a_fresh_process():
+    code = (
+        "import gymnasium; env = gymnasium.make('dvsa_gym:DVSA-Torque-v0'); "
+        "obs, info = env.reset(seed=0); print(obs.shape)"
+    )
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True)
+    assert out.stdout.strip() == "(13,)"
+
+
+def test_info_carries_the_physical_truth_and_params():
+    env = gym.make("DVSA-Torque-v0", scenario="step-1", nonidealities="ideal")
+    _, info = env.reset(seed=0)
+    assert INFO_KEYS <= set(info)
+    assert isinstance(env.unwrapped.params, DVSAParams)
+    _, _, _, _, info = env.step({"motor": np.array([0.5], np.float32), "stiffness": 1})
+    assert info["time_s"] == pytest.approx(1e-4)
+    assert info["torque_ref"] == pytest.approx(1.0)
+    assert info["motor_torque"] == pytest.approx(0.25)
+    assert info["stiffness"] == pytest.approx(env.unwrapped.params.level_stiffness[1])
+    assert info["torque"] == pytest.approx(info["stiffness"] * info["deflection"])
+
+
+def test_reward_is_within_documented_bounds():
+    env = gym.make("DVSA-Torque-v0", scenario="step-0")
+    env.reset(seed=1)
+    env.action_space.seed(1)
+    for _ in range(500):
+        _, reward, terminated, truncated, _ = env.step(env.action_space.sample())
+        assert -1.11 - 1e-9 <= reward <= 0.0
+        assert not terminated
+
+
+def test_scenario_end_is_truncation():
+    env = gym.make("DVSA-Torque-v0", scenario="step-2", control_period=1e-3)
+    env.reset(seed=0)
+    steps, truncated = 0, False
+    while not truncated:
+        _, _, terminated, truncated, _ = env.step({"motor": np.zeros(1), "stiffness": 2})
+        assert not terminated
+        steps += 1
+    assert steps == 1000  # 1 s at 1 kHz
+
+
+def test_deflection_limit_terminates():
+    """Full torque reversed at the softest level's resonance (52 Hz) winds the beam past 11.46 deg."""
+    env = gym.make("DVSA-Torque-v0", scenario="step-0", nonidealities="ideal")
+    env.reset(seed=0)
+    half_period = round(1 / (2 * env.unwrapped.params.resonance_frequency(0)) / 1e-4)
+    for k in range(5000):
+        motor = np.array([1.0 if (k // half_period) % 2 == 0 else -1.0])
+        _, reward, terminated, truncated, info = env.step({"motor": motor, "stiffness": 0})
+        if terminated:
+            break
+    assert abs(info["deflection"]) > env.unwrapped.params.deflection_limit
+    assert terminated and not truncated
+    assert reward < -100  # Eq. (R2): the remaining steps are charged
+
+
+def test_two_seeded_rollouts_are_identical():
+    def rollout(seed):
+        env = gym.make("DVSA-Torque-v0", nonidealities="training")
+        obs, _ = env.reset(seed=seed)
+        env.action_space.seed(seed)
+        trace = [obs]
+        for _ in range(300):
+            obs, reward, *_ = env.step(env.action_space.sample())
+            trace.append(np.append(obs, reward))
+        return np.concatenate(trace), env.unwrapped.scenario
+
+    a, scenario_a = rollout(7)
+    b, scenario_b = rollout(7)
+    c, _ = rollout(8)
+    np.testing.assert_array_equal(a, b)
+    assert scenario_a == scenario_b
+    assert not np.array_equal(a, c)
+
+
+def test_vector_env_equals_single_envs_with_the_same_seeds():
+    n, steps = 3, 400
+    vec = gym.make_vec("DVSA-Torque-v0", num_envs=n, nonidealities="training", random_duration=0.02)
+    singles = [gym.make("DVSA-Torque-v0", nonidealities="training", random_duration=0.02)
+               for _ in range(n)]
+    obs_v, _ = vec.reset(seed=10)
+    obs_s = [env.reset(seed=10 + i)[0] for i, env in enumerate(singles)]
+    np.testing.assert_array_equal(obs_v, np.stack(obs_s))
+    rng = np.random.default_rng(0)
+    needs_reset = [False] * n
+    for _ in range(steps):  # episodes of 200 steps: crosses a next-step autoreset
+        motor = rng.uniform(-1, 1, size=(n, 1)).astype(np.float32)
+        level = rng.integers(0, 4, size=n)
+        obs_v, rew_v, term_v, trunc_v, _ = vec.step({"motor": motor, "stiffness": level})
+        for i, env in enumerate(singles):
+            if needs_reset[i]:
+                o, _ = env.reset()
+                r, te, tr = 0.0, False, False
+            else:
+                o, r, te, tr, _ = env.step({"motor": motor[i], "stiffness": int(level[i])})
+            needs_reset[i] = te or tr
+            np.testing.assert_array_equal(obs_v[i], o)
+            assert rew_v[i] == pytest.approx(r, abs=1e-12)
+            assert (term_v[i], trunc_v[i]) == (te, tr)
+
+
+@pytest.mark.parametrize(
+    "action, match",
+    [
+        ({"motor": np.array([np.nan]), "stiffness": 0}, "finite"),
+        ({"motor": np.array([np.inf]), "stiffness": 0}, "finite"),
+        ({"motor": np.zeros(3), "stiffness": 0}, "shape"),
+        ({"motor": np.zeros(1), "stiffness": 7}, r"\[0, 3\]"),
+        ({"motor": np.zeros(1), "stiffness": -1}, r"\[0, 3\]"),
+        (np.zeros(2), "dict"),
+    ],
+)
+def test_bad_action_raises_naming_the_problem(action, match):
+    env = DVSATorqueEnv()
+    env.reset(seed=0)
+    with pytest.raises(ValueError, match=match):
+        env.step(action)
+
+
+def test_out_of_range_motor_command_is_clipped_as_documented():
+    env = DVSATorqueEnv(scenario="step-0", nonidealities="ideal")
+    env.reset(seed=0)
+    _, _, _, _, info = env.step({"motor": np.array([5.0]), "stiffness": 0})
+    assert info["motor_torque"] == pytest.approx(env.params.motor_torque_limit)
+
+
+@pytest.mark.parametrize(
+    "kwargs, match",
+    [
+        ({"params": "nope"}, "preset"),
+        ({"scenario": "nope"}, "scenario"),
+        ({"nonidealities": "nope"}, "nonidealities"),
+        ({"control_period": -1.0}, "control_period"),
+        ({"params": DVSAParams(branches_on_per_level=(0, 4)), "scenario": "step-3"}, "level"),
+    ],
+)
+def test_bad_configuration_raises_naming_the_field(kwargs, match):
+    with pytest.raises(ValueError, match=match):
+        DVSATorqueEnv(**kwargs)
+
+
+def test_random_actions_at_every_level_never_produce_non_finite_state():
+    """10^6 random actions: 250 envs x 1000 steps at each of the 4 levels (vector env)."""
+    for level in range(4):
+        vec = gym.make_vec("DVSA-Torque-v0", num_envs=250, scenario=f"step-{level}",
+                           nonidealities="realistic")
+        vec.reset(seed=level)
+        rng = np.random.default_rng(level)
+        for _ in range(1000):
+            motor = rng.uniform(-1, 1, size=(250, 1))
+            obs, reward, *_ = vec.step({"motor": motor, "stiffness": np.full(250, level)})
+        assert np.isfinite(obs).all() and np.isfinite(reward).all()
+        assert np.isfinite(vec.unwrapped.task.sim.state).all()
+
+
+def test_rgb_render_draws_an_image():
+    env = DVSATorqueEnv(scenario="step-1", render_mode="rgb_array", control_period=1e-3)
+    env.reset(seed=0)
+    for _ in range(50):
+        env.step({"motor": np.array([0.1]), "stiffness": 1})
+    frame = env.render()
+    assert frame.ndim == 3 and frame.shape[2] == 3 and frame.dtype == np.uint8
+    assert frame.std() > 0
