@@ -970,6 +970,43 @@ class ScenarioBatch:
             out.append(total)
         return out[0], out[1]
 
+    def schedules_rows(
+        self, subset: np.ndarray, t: np.ndarray
+    ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+        """(d_m, d_l, requested_level, contact) of the rows ``subset`` at times ``t``
+        (len(subset), k): the per-step schedules of :meth:`disturbance`, :meth:`requested_level`
+        and :meth:`contact`, sampled for a window of steps at once (same rules)."""
+        subset = np.asarray(subset, dtype=np.intp)
+        t = np.asarray(t, dtype=float)
+        if t.ndim != 2 or t.shape[0] != subset.size:
+            raise ValueError(f"t must have shape ({subset.size}, k), got {t.shape}")
+        level = np.repeat(self.initial_level[subset, None], t.shape[1], axis=1)
+        for j in range(self._requests_in_use):
+            np.copyto(
+                level,
+                self._request_level[j, subset, None],
+                where=t >= self._request_t[j, subset, None],
+            )
+        on = np.repeat(self.initial_contact[subset, None], t.shape[1], axis=1)
+        for j in range(self._events_in_use):
+            np.copyto(
+                on, self._event_on[j, subset, None], where=t >= self._event_t[j, subset, None]
+            )
+        totals = []
+        for side in ("motor", "load"):
+            arrays = {k: v[:, subset, None] for k, v in self._disturbance[side].items()}
+            total = np.zeros(t.shape)
+            for j, sine in self._disturbance_columns[side]:
+                active = (t >= arrays["start"][j]) & (t < arrays["end"][j])
+                if sine:
+                    value = np.sin(arrays["omega"][j] * t + arrays["phase"][j])
+                    value *= arrays["amplitude"][j]
+                else:
+                    value = arrays["amplitude"][j]
+                total += value * active
+            totals.append(total)
+        return totals[0], totals[1], level, on
+
 
 # ---------------------------------------------------------------------------------- registry
 NUM_PAPER_LEVELS = 4

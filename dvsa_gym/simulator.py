@@ -81,6 +81,7 @@ class Simulator:
         self._G = np.concatenate([self._nominal.A_d, self._nominal.B_d], axis=-1)[None]
         self._cached_transition: np.ndarray | None = None
         self._any_switching = False
+        self._any_blocked = False
         self._noise_left = np.zeros(n, dtype=np.intp)
         self._noise_block = np.zeros((n, self._NOISE_BLOCK, 3))
         self._K = self._nominal.stiffness[None]
@@ -128,6 +129,7 @@ class Simulator:
         self.pending_command[mask] = 0.0
         self.motor_torque[mask] = 0.0
         self.switch_blocked[mask] = False
+        self._any_blocked = bool(self.switch_blocked.any())
         self.time[mask] = 0.0
         self._any_switching = bool(self.switching.any())
         self._cached_transition = None
@@ -202,6 +204,11 @@ class Simulator:
         return np.where(self.switching, self.switch_elapsed / self.params.switch_duration, 0.0)
 
     @property
+    def any_blocked(self) -> bool:
+        """True when some joint's request was refused in the last step."""
+        return self._any_blocked
+
+    @property
     def over_deflection_limit(self) -> np.ndarray:
         """|z_1| beyond the mechanical deflection limit (Table 1: 11.46 deg)."""
         return np.abs(self.deflection) > self.params.deflection_limit
@@ -247,11 +254,13 @@ class Simulator:
             self.target = np.where(start, level_request, self.target)
             self.switch_elapsed = np.where(start, 0.0, self.switch_elapsed)
             self.switch_blocked = wants & ~free
+            self._any_blocked = bool(np.count_nonzero(self.switch_blocked))
             if np.count_nonzero(start):
                 self._any_switching = True
                 self._cached_transition = None
-        elif np.count_nonzero(self.switch_blocked):
+        elif self._any_blocked:
             self.switch_blocked = np.zeros(n, dtype=bool)
+            self._any_blocked = False
 
         # 2. actuation delay
         if ni.actuation_delay:

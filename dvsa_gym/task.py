@@ -109,10 +109,16 @@ class Task:
         self.max_steps = np.ones(num_envs, dtype=np.int64)
         self._window_size = 1024 + int(self._preview_offsets[-1])
         self._window = np.zeros((num_envs, self._window_size))
+        self._window_motor_disturbance = np.zeros((num_envs, self._window_size))
+        self._window_load_disturbance = np.zeros((num_envs, self._window_size))
+        self._window_level = np.zeros((num_envs, self._window_size), dtype=np.intp)
+        self._window_contact = np.zeros((num_envs, self._window_size), dtype=bool)
+        self._offsets = self._preview_offsets[None, :]
+        self._reference: np.ndarray | None = None
+        self._has_contact_events = True
         self._window_start = np.zeros(num_envs, dtype=np.int64)
         self._rows = np.arange(num_envs)
         self.requested_level = np.zeros(num_envs, dtype=np.intp)
-        self.last_reward_terms: dict[str, np.ndarray] = {}
 
     # ------------------------------------------------------------------ reset
     def reset(self, rngs: Sequence[np.random.Generator], mask: np.ndarray | None = None) -> None:
@@ -135,27 +141,42 @@ class Task:
         self.step_count[rows] = 0
         dt = self.config.control_period
         self.max_steps[rows] = [max(1, round(self.scenarios[i].duration / dt)) for i in rows]
+        self._has_contact_events = any(s.contact for s in self.scenarios)
         self._fill_window(rows, np.zeros(rows.size, dtype=np.int64))
         self.requested_level[rows] = initial_level[rows]
+        self._reference = None
 
     def _fill_window(self, rows: np.ndarray, start: np.ndarray) -> None:
-        """Sample the reference of ``rows`` on the control grid from step ``start`` onwards."""
+        """Sample the scenario of ``rows`` on the control grid from step ``start`` onwards:
+        reference, disturbances, stiffness request and contact, so that each step is a lookup."""
         if rows.size == 0:
             return
         dt = self.config.control_period
         t = (start[:, None] + np.arange(self._window_size)[None, :]) * dt
         self._window[rows] = self.batch.reference_rows(rows, t)
+        d_m, d_l, level, contact = self.batch.schedules_rows(rows, t)
+        self._window_motor_disturbance[rows] = d_m
+        self._window_load_disturbance[rows] = d_l
+        self._window_level[rows] = level
+        self._window_contact[rows] = contact
         self._window_start[rows] = start
 
-    def torque_reference(self) -> np.ndarray:
-        """(N, 1 + P) reference now and at the preview horizons [Nm]."""
+    def _window_offset(self) -> np.ndarray:
+        """Index of the current step in each row's window, refilling rows that run out."""
         offset = self.step_count - self._window_start
         stale = offset + self._preview_offsets[-1] >= self._window_size
         if np.count_nonzero(stale):
             rows = np.flatnonzero(stale)
             self._fill_window(rows, self.step_count[rows])
             offset = self.step_count - self._window_start
-        return self._window[self._rows[:, None], offset[:, None] + self._preview_offsets]
+        return offset
+
+    def torque_reference(self) -> np.ndarray:
+        """(N, 1 + P) reference now and at the preview horizons [Nm] (cached per step)."""
+        if self._reference is None:
+            offset = self._window_offset()
+            self._reference = self._window[self._rows[:, None], offset[:, None] + self._offsets]
+        return self._reference
 
     # ------------------------------------------------------------------ step
     def step(
@@ -169,30 +190,40 @@ class Task:
         p = self.params
         a = np.minimum(np.maximum(motor_action, -1.0), 1.0)
         command = a * p.motor_torque_limit
-        t = self.sim.time
-        batch = self.batch
-        d_m, d_l = batch.disturbance(t)
-        contact = batch.contact(t)
-        self.sim.step(command, level_request, d_m, d_l, contact)
+        offset = self._window_offset()
+        rows = self._rows
+        contact = self._window_contact[rows, offset] if self._has_contact_events else None
+        self.sim.step(
+            command,
+            level_request,
+            self._window_motor_disturbance[rows, offset],
+            self._window_load_disturbance[rows, offset],
+            contact,
+        )
         self.step_count += 1
-        self.requested_level = batch.requested_level(self.sim.time)
+        self._reference = None
+        offset = self._window_offset()
+        self.requested_level = self._window_level[rows, offset]
 
         # Eq. (R1): r = -min(|tau - tau_ref| / tau_s, 1) - c_u (u / tau_max)^2 - c_b blocked
         # tau_ref is the reference at the instant the torque is measured (end of the period).
-        ref_now = self.torque_reference()[:, 0]
-        error = np.abs(self.sim.torque - ref_now)
+        self._torque = self.sim.torque
+        error = np.abs(self._torque - self.torque_reference()[:, 0])
         tracking = np.minimum(error * (1.0 / TORQUE_ERROR_SCALE), 1.0)
         effort = EFFORT_WEIGHT * (self.sim.motor_torque * (1.0 / p.motor_torque_limit)) ** 2
-        reward = -tracking - effort - REFUSAL_WEIGHT * self.sim.switch_blocked
-        finite = np.isfinite(self.sim.state).all(axis=1)
-        terminated = self.sim.over_deflection_limit | ~finite
-        truncated = (self.step_count >= self.max_steps) & ~terminated
+        reward = -tracking - effort
+        if self.sim.any_blocked:
+            reward = reward - REFUSAL_WEIGHT * self.sim.switch_blocked
+        terminated = np.abs(self.sim.deflection) > p.deflection_limit
+        if not np.isfinite(self.sim.state).all():
+            terminated |= ~np.isfinite(self.sim.state).all(axis=1)
+        truncated = self.step_count >= self.max_steps
         if np.count_nonzero(terminated):
             # Eq. (R2): a limit violation costs the worst reward for every step left, so ending
             # an episode early can never pay.
+            truncated &= ~terminated
             left = np.maximum(self.max_steps - self.step_count, 0)
             reward = np.where(terminated, reward + WORST_STEP_REWARD * left, reward)
-        self.last_reward_terms = {"tracking": tracking, "effort": effort}
         return reward, terminated, truncated
 
     # ------------------------------------------------------------------ outputs
@@ -214,14 +245,16 @@ class Task:
     def info(self) -> dict[str, np.ndarray]:
         """Physical truth in SI units, arrays of shape (N,) (keys documented in docs/env.md)."""
         sim = self.sim
+        stiffness = sim.stiffness
+        deflection = sim.deflection
         return {
             "time_s": sim.time.copy(),
-            "torque": sim.torque,
+            "torque": stiffness * deflection,
             "torque_ref": self.torque_reference()[:, 0].copy(),
             "motor_torque": np.array(sim.motor_torque, dtype=float),
-            "deflection": sim.deflection,
+            "deflection": deflection,
             "stiffness_level": sim.level.copy(),
-            "stiffness": sim.stiffness,
+            "stiffness": stiffness,
             "switch_blocked": sim.switch_blocked.copy(),
         }
 

@@ -115,8 +115,9 @@ def test_two_seeded_rollouts_are_identical():
 def test_vector_env_equals_single_envs_with_the_same_seeds():
     n, steps = 3, 400
     vec = gym.make_vec("DVSA-Torque-v0", num_envs=n, nonidealities="training", random_duration=0.02)
-    singles = [gym.make("DVSA-Torque-v0", nonidealities="training", random_duration=0.02)
-               for _ in range(n)]
+    singles = [
+        gym.make("DVSA-Torque-v0", nonidealities="training", random_duration=0.02) for _ in range(n)
+    ]
     obs_v, _ = vec.reset(seed=10)
     obs_s = [env.reset(seed=10 + i)[0] for i, env in enumerate(singles)]
     np.testing.assert_array_equal(obs_v, np.stack(obs_s))
@@ -181,8 +182,9 @@ def test_bad_configuration_raises_naming_the_field(kwargs, match):
 def test_random_actions_at_every_level_never_produce_non_finite_state():
     """10^6 random actions: 250 envs x 1000 steps at each of the 4 levels (vector env)."""
     for level in range(4):
-        vec = gym.make_vec("DVSA-Torque-v0", num_envs=250, scenario=f"step-{level}",
-                           nonidealities="realistic")
+        vec = gym.make_vec(
+            "DVSA-Torque-v0", num_envs=250, scenario=f"step-{level}", nonidealities="realistic"
+        )
         vec.reset(seed=level)
         rng = np.random.default_rng(level)
         for _ in range(1000):
