@@ -79,7 +79,7 @@ def test_scenario_end_is_truncation():
 
 
 def test_deflection_limit_terminates():
-    """Full torque reversed at the softest level's resonance (52 Hz) winds the beam past 11.46 deg."""
+    """Full torque reversed at level 0's resonance (52 Hz) winds the beam past 11.46 deg."""
     env = gym.make("DVSA-Torque-v0", scenario="step-0", nonidealities="ideal")
     env.reset(seed=0)
     half_period = round(1 / (2 * env.unwrapped.params.resonance_frequency(0)) / 1e-4)
