@@ -1,0 +1,129 @@
+"""stable-baselines3 callbacks for residual training: validation metrics, atomic saves and the
+critic warm-up (docs/residual.md)."""
+
+from __future__ import annotations
+
+import os
+import tempfile
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+from stable_baselines3.common.callbacks import BaseCallback, EvalCallback
+
+
+def save_atomic(model, path: str | Path) -> None:
+    """``model.save()`` to a temporary file beside ``path``, then ``os.replace``: a reader (or an
+    interrupted run) never sees a half-written zip."""
+    path = Path(path)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.stem}.", suffix=".zip")
+    os.close(fd)
+    try:
+        model.save(tmp)
+        os.replace(tmp, path)
+    finally:
+        Path(tmp).unlink(missing_ok=True)
+
+
+class SaveBestAtomic(BaseCallback):
+    """``callback_on_new_best`` of :class:`EvalCallback`: keep the best model, atomically."""
+
+    def __init__(self, path: str | Path) -> None:
+        super().__init__()
+        self.path = Path(path)
+
+    def _on_step(self) -> bool:
+        save_atomic(self.model, self.path)
+        return True
+
+
+class AtomicCheckpoint(BaseCallback):
+    """Save a resumable checkpoint every ``save_freq`` calls (one call = one step of all envs)."""
+
+    def __init__(self, path: str | Path, save_freq: int) -> None:
+        super().__init__()
+        self.path = Path(path)
+        self.save_freq = save_freq
+
+    def _on_step(self) -> bool:
+        if self.n_calls % self.save_freq == 0:
+            save_atomic(self.model, self.path)
+        return True
+
+
+class CriticWarmup(BaseCallback):
+    """Freeze the actor for the first ``steps`` decisions so the critic learns the base
+    controller's value first; the policy starts as the base controller (zero output layer)."""
+
+    def __init__(self, steps: int) -> None:
+        super().__init__()
+        self.steps = steps
+        self.frozen = False
+
+    def _actor_parameters(self) -> list:
+        policy = self.model.policy
+        if hasattr(policy, "actor"):  # SAC
+            return list(policy.actor.parameters())
+        return [
+            *policy.action_net.parameters(),
+            *policy.mlp_extractor.policy_net.parameters(),
+            policy.log_std,
+        ]
+
+    def _set(self, frozen: bool) -> None:
+        for p in self._actor_parameters():
+            p.requires_grad_(not frozen)
+        self.frozen = frozen
+
+    def _on_training_start(self) -> None:
+        if self.model.num_timesteps < self.steps:
+            self._set(True)
+
+    def _on_rollout_start(self) -> None:
+        if self.frozen and self.model.num_timesteps >= self.steps:
+            self._set(False)
+
+    def _on_step(self) -> bool:
+        if (
+            self.frozen
+            and self.model.num_timesteps >= self.steps
+            and hasattr(self.model.policy, "actor")
+        ):
+            self._set(False)
+        self.logger.record("train/actor_frozen", float(self.frozen))
+        return True
+
+
+class ControlEvalCallback(EvalCallback):
+    """:class:`EvalCallback` that also logs control metrics of the validation episodes
+    (mean IAE, max |error|, refused switches, limit violations) to TensorBoard."""
+
+    def __init__(self, *args: Any, **kwargs: Any) -> None:
+        super().__init__(*args, **kwargs)
+        self._episodes: list[dict[str, float]] = []
+        self._terminated = 0
+
+    def _log_success_callback(self, locals_: dict[str, Any], globals_: dict[str, Any]) -> None:
+        super()._log_success_callback(locals_, globals_)
+        info = locals_["info"]
+        if locals_["done"] and "episode_metrics" in info:
+            self._episodes.append(info["episode_metrics"])
+            self._terminated += int(not info.get("TimeLimit.truncated", False))
+
+    def _on_step(self) -> bool:
+        evaluating = self.eval_freq > 0 and self.n_calls % self.eval_freq == 0
+        if evaluating:
+            self._episodes, self._terminated = [], 0
+        keep_going = super()._on_step()
+        if evaluating and self._episodes:
+
+            def mean(key: str) -> float:
+                return float(np.mean([e[key] for e in self._episodes]))
+
+            self.logger.record("eval/iae_Nms", mean("iae"))
+            self.logger.record("eval/max_abs_error_Nm", mean("max_abs_error"))
+            self.logger.record("eval/refused_switches", mean("refused_switches"))
+            self.logger.record("eval/limit_violations", float(self._terminated))
+            self.logger.dump(self.num_timesteps)
+        return keep_going
