@@ -38,6 +38,7 @@ DEFAULTS: dict[str, Any] = {
     "validation_episodes": 8,
     "critic_warmup": 100_000,
     "checkpoint_freq": 100_000,
+    "random_duration": 2.0,
 }
 VALIDATION_SEED = 1_000_000
 """Validation episodes use seeds VALIDATION_SEED + i, never drawn in training (seed + i)."""
@@ -101,6 +102,11 @@ def parse_args(argv: list[str] | None = None) -> dict[str, Any]:
         "--checkpoint-freq",
         type=int,
         help=f"decisions between checkpoints (default {DEFAULTS['checkpoint_freq']:,})",
+    )
+    add(
+        "--random-duration",
+        type=float,
+        help=f"length of each random training scenario [s] (default {DEFAULTS['random_duration']})",
     )
     args = vars(parser.parse_args(argv))
     options = dict(DEFAULTS)
@@ -197,6 +203,7 @@ def main(argv: list[str] | None = None) -> int:
         base=options["base"],
         residual_scale=options["residual_scale"],
         decision_period=options["decision_period"],
+        random_duration=options["random_duration"],
     )
     env = ResidualVecEnv(config, options["n_envs"], seed=options["seed"])
     eval_env = ResidualVecEnv(

@@ -1,0 +1,135 @@
+"""Specification of the residual task, train.py (tiny budgets) and model loading."""
+
+import json
+import zipfile
+
+import gymnasium as gym
+import numpy as np
+import pytest
+from stable_baselines3.common.env_checker import check_env
+
+import dvsa_gym  # noqa: F401
+import train
+from agents.residual import (
+    FEATURE_NAMES,
+    ResidualConfig,
+    ResidualEngine,
+    ResidualVecEnv,
+    load_policy,
+)
+
+TINY = [
+    "--timesteps",
+    "256",
+    "--n-envs",
+    "2",
+    "--eval-freq",
+    "128",
+    "--validation-episodes",
+    "2",
+    "--critic-warmup",
+    "64",
+    "--checkpoint-freq",
+    "128",
+    "--random-duration",
+    "0.02",
+]
+
+
+def test_residual_env_is_registered_and_passes_sb3_checker():
+    env = gym.make("DVSA-TorqueResidual-v0", base="none", random_duration=0.05)
+    check_env(env.unwrapped)
+    obs, _ = env.reset(seed=0)
+    assert obs.shape == (len(FEATURE_NAMES),)
+
+
+def test_residual_decision_holds_for_substeps_and_averages_reward():
+    config = ResidualConfig(base="none", random_duration=0.05)
+    engine = ResidualEngine(config, 2, seeds=[0, 1])
+    engine.reset()
+    before = engine.task.step_count.copy()
+    _, reward, *_ = engine.step(np.zeros(2))
+    assert np.all(engine.task.step_count - before == config.substeps)
+    assert np.all((-1.11 <= reward) & (reward <= 0))
+
+
+def test_nan_residual_action_is_rejected():
+    engine = ResidualEngine(ResidualConfig(base="none", random_duration=0.05), 1, seeds=[0])
+    engine.reset()
+    with pytest.raises(ValueError, match="finite"):
+        engine.step(np.array([np.nan]))
+
+
+def test_bad_residual_config_names_the_field():
+    with pytest.raises(ValueError, match="base"):
+        ResidualConfig(base="lqr")
+    with pytest.raises(ValueError, match="decision_period"):
+        ResidualConfig(decision_period=1.5e-4)
+
+
+def test_vec_env_episode_end_carries_terminal_observation():
+    env = ResidualVecEnv(ResidualConfig(base="none", random_duration=0.003), 2, seed=0)
+    env.reset()
+    for _ in range(3):
+        _, _, dones, infos = env.step(np.zeros((2, 1)))
+    assert dones.all()
+    assert all("terminal_observation" in info and info["TimeLimit.truncated"] for info in infos)
+
+
+def test_train_writes_model_config_and_tensorboard_logs(tmp_path):
+    out, logs = tmp_path / "model", tmp_path / "runs"
+    assert train.main([*TINY, "--base", "none", "--out", str(out), "--logdir", str(logs)]) == 0
+    config = json.loads((out / "config.json").read_text())
+    assert config["status"] == "finished" and config["num_timesteps"] >= 256
+    assert {"numpy", "torch", "stable_baselines3"} <= set(config["versions"])
+    assert list(logs.rglob("events.out.tfevents*"))
+    policy = load_policy(out)
+    action, _ = policy.predict(np.zeros((3, 13)))
+    assert action["motor"].shape == (3, 1) and np.isfinite(action["motor"]).all()
+
+
+def test_interrupted_training_leaves_a_checkpoint_that_resume_continues(tmp_path, monkeypatch):
+    import agents.training as training
+
+    out = tmp_path / "model"
+    original = training.AtomicCheckpoint._on_step
+
+    def interrupt(self):
+        if self.n_calls == 40:
+            raise KeyboardInterrupt
+        return original(self)
+
+    monkeypatch.setattr(training.AtomicCheckpoint, "_on_step", interrupt)
+    args = [*TINY, "--base", "none", "--out", str(out), "--logdir", str(tmp_path / "runs")]
+    assert train.main(args) == 0
+    config = json.loads((out / "config.json").read_text())
+    assert config["status"] == "interrupted"
+    interrupted_at = config["num_timesteps"]
+    assert 0 < interrupted_at < 256
+    monkeypatch.setattr(training.AtomicCheckpoint, "_on_step", original)
+    assert train.main([*args, "--resume", str(out / "checkpoint.zip")]) == 0
+    config = json.loads((out / "config.json").read_text())
+    assert config["status"] == "finished" and config["num_timesteps"] >= 256
+
+
+def test_missing_corrupt_or_mismatched_model_is_refused(tmp_path):
+    with pytest.raises(ValueError, match="does not exist"):
+        load_policy(tmp_path / "nothing")
+    out = tmp_path / "model"
+    train.main([*TINY, "--base", "none", "--out", str(out), "--logdir", str(tmp_path / "runs")])
+    with pytest.raises(ValueError, match="control_period"):
+        load_policy(out, control_period=2e-4)
+    config = json.loads((out / "config.json").read_text())
+    config["signature"]["decision_period"] = 0.5
+    (out / "config.json").write_text(json.dumps(config))
+    with pytest.raises(ValueError, match="another env configuration"):
+        load_policy(out)
+    (out / "config.json").write_text("{not json")
+    with pytest.raises(ValueError, match="corrupt"):
+        load_policy(out)
+    good = tmp_path / "good"
+    train.main([*TINY, "--base", "none", "--out", str(good), "--logdir", str(tmp_path / "runs")])
+    with zipfile.ZipFile(good / "model.zip", "w") as broken:
+        broken.writestr("junk", "junk")
+    with pytest.raises(ValueError, match="corrupt"):
+        load_policy(good)
