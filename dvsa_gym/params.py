@@ -12,6 +12,8 @@ import dataclasses
 import math
 from dataclasses import dataclass
 
+import numpy as np
+
 DEG = math.pi / 180.0
 """One degree in radians (unit conversion used only at the edges)."""
 
@@ -207,7 +209,11 @@ class NonIdealities:
     actuation_delay: bool = True
     """Apply each motor command one control period late."""
     param_randomization: float = 0.0
-    """Per-episode +/- fraction for J_m, J_l, B_m, B_l and each level's K (0 disables)."""
+    """Per-episode +/- fraction for J_m, J_l, B_m and B_l (0 disables)."""
+    stiffness_randomization: float | None = None
+    """Per-episode +/- fraction for each level's K; None means the same as
+    ``param_randomization``. The torque sensor infers torque with the nominal K, so a K error
+    is invisible to every controller (docs/model.md, M10): the ``training`` preset keeps it 0."""
 
     def __post_init__(self) -> None:
         for name in (
@@ -224,11 +230,22 @@ class NonIdealities:
                 "NonIdealities.friction_smoothing_speed must be > 0, got "
                 f"{self.friction_smoothing_speed!r}"
             )
-        if not (0.0 <= self.param_randomization < 1.0):
-            raise ValueError(
-                "NonIdealities.param_randomization must be in [0, 1), got "
-                f"{self.param_randomization!r}"
-            )
+        for name in ("param_randomization", "stiffness_randomization"):
+            value = getattr(self, name)
+            if value is not None and not (0.0 <= value < 1.0):
+                raise ValueError(f"NonIdealities.{name} must be in [0, 1), got {value!r}")
+
+    @property
+    def stiffness_fraction(self) -> float:
+        """Effective +/- fraction for each level's K."""
+        if self.stiffness_randomization is None:
+            return self.param_randomization
+        return self.stiffness_randomization
+
+    @property
+    def randomizes(self) -> bool:
+        """True when any parameter is drawn per episode."""
+        return self.param_randomization > 0.0 or self.stiffness_fraction > 0.0
 
     @classmethod
     def ideal(cls) -> NonIdealities:
@@ -241,12 +258,18 @@ class NonIdealities:
             velocity_noise_std=0.0,
             actuation_delay=False,
             param_randomization=0.0,
+            stiffness_randomization=0.0,
         )
 
     @classmethod
-    def realistic(cls, param_randomization: float = 0.0) -> NonIdealities:
+    def realistic(
+        cls, param_randomization: float = 0.0, stiffness_randomization: float | None = None
+    ) -> NonIdealities:
         """All hardware effects on, with the documented magnitudes."""
-        return cls(param_randomization=param_randomization)
+        return cls(
+            param_randomization=param_randomization,
+            stiffness_randomization=stiffness_randomization,
+        )
 
     @property
     def is_ideal(self) -> bool:
@@ -257,9 +280,11 @@ class NonIdealities:
 NONIDEALITY_PRESETS = {
     "ideal": NonIdealities.ideal(),
     "realistic": NonIdealities.realistic(),
-    "training": NonIdealities.realistic(param_randomization=0.3),
+    "training": NonIdealities.realistic(param_randomization=0.3, stiffness_randomization=0.0),
 }
-"""Named non-ideality sets accepted by the env's ``nonidealities=`` argument."""
+"""Named non-ideality sets accepted by the env's ``nonidealities=`` argument. ``training``:
+realistic, with J_m, J_l, B_m, B_l drawn per episode within +/- 30 % (K stays nominal: its error
+is invisible to the sensor, see ``stiffness_randomization``)."""
 
 
 def nonidealities_preset(name: str) -> NonIdealities:
@@ -272,14 +297,20 @@ def nonidealities_preset(name: str) -> NonIdealities:
         ) from None
 
 
-def randomized(params: DVSAParams, fraction: float, rng) -> DVSAParams:
-    """Draw a perturbed copy: J_m, J_l, B_m, B_l and each level's K times U(1-f, 1+f).
+def randomized(
+    params: DVSAParams, fraction: float, rng, stiffness_fraction: float | None = None
+) -> DVSAParams:
+    """Draw a perturbed copy: J_m, J_l, B_m, B_l times U(1 - f, 1 + f) and each level's K times
+    U(1 - f_K, 1 + f_K) (f_K = ``stiffness_fraction``, default f).
 
     ``rng`` is a ``numpy.random.Generator`` (the env's ``np_random``); no global state is used.
+    One draw of 4 + L uniforms per call, whatever the fractions, so streams stay aligned.
     """
-    if fraction == 0.0:
+    f_K = fraction if stiffness_fraction is None else stiffness_fraction
+    if fraction == 0.0 and f_K == 0.0:
         return params
-    factors = rng.uniform(1.0 - fraction, 1.0 + fraction, size=4 + params.num_levels)
+    unit = rng.uniform(-1.0, 1.0, size=4 + params.num_levels)
+    factors = 1.0 + unit * np.array([fraction] * 4 + [f_K] * params.num_levels)
     base_scale = params.level_stiffness_scale or (1.0,) * params.num_levels
     return params.replace(
         motor_inertia=params.motor_inertia * float(factors[0]),
