@@ -44,8 +44,7 @@ def single_env_rate(env_id: str, steps: int, **kwargs) -> float:
 
 
 def vector_env_rate(env_id: str, num_envs: int, env_steps: int, **kwargs) -> float:
-    env = gym.make_vec(env_id, num_envs=num_envs, vectorization_mode="vector_entry_point",
-                       **kwargs)
+    env = gym.make_vec(env_id, num_envs=num_envs, vectorization_mode="vector_entry_point", **kwargs)
     env.action_space.seed(0)
     env.reset(seed=0)
     actions = [env.action_space.sample() for _ in range(16)]
@@ -85,11 +84,15 @@ def main() -> None:
 
     print("| env | N | DVSA-Torque-v0 [steps/s] | reference [steps/s] | ratio |")
     print("|---|---|---|---|---|")
-    print(f"| single (gym.make, default wrappers) vs Pendulum-v1 | 1 | {dvsa:,.0f} | "
-          f"{pendulum:,.0f} | {dvsa / pendulum:.2f} |")
+    print(
+        f"| single (gym.make, default wrappers) vs Pendulum-v1 | 1 | {dvsa:,.0f} | "
+        f"{pendulum:,.0f} | {dvsa / pendulum:.2f} |"
+    )
     for n, row in vector.items():
-        print(f"| native vector vs CartPole-v1 vector | {n} | {row['DVSA-Torque-v0']:,.0f} | "
-              f"{row['CartPole-v1']:,.0f} | {row['ratio']:.2f} |")
+        print(
+            f"| native vector vs CartPole-v1 vector | {n} | {row['DVSA-Torque-v0']:,.0f} | "
+            f"{row['CartPole-v1']:,.0f} | {row['ratio']:.2f} |"
+        )
     if args.json:
         directory = os.path.dirname(os.path.abspath(args.json))
         with tempfile.NamedTemporaryFile("w", dir=directory, delete=False, suffix=".tmp") as f:

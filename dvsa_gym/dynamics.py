@@ -92,17 +92,8 @@ def stage_stiffness(params: DVSAParams) -> np.ndarray:
 
 
 def switch_pairs(num_levels: int) -> list[tuple[int, int]]:
-    """Ordered pairs (a, b), a != b, in the order used by :func:`stage_index`."""
+    """Ordered pairs (a, b), a != b, in the order used by :func:`dvsa_gym.kernels.stage_index`."""
     return [(a, b) for a in range(num_levels) for b in range(num_levels) if a != b]
-
-
-def stage_index(
-    level: np.ndarray, target: np.ndarray, stage: np.ndarray, num_levels: int, num_stages: int
-) -> np.ndarray:
-    """Index into :func:`stage_stiffness`: ``level`` when level == target, else the switch stage."""
-    pair = level * (num_levels - 1) + target - (target > level)
-    switching = level != target
-    return np.where(switching, num_levels + pair * num_stages + stage, level)
 
 
 @dataclass(frozen=True)

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import math
 from typing import Any
 
 import gymnasium as gym
@@ -29,7 +30,8 @@ def observation_space(task: Task) -> spaces.Box:
 
 
 def validate_action(action: Any, num_envs: int, num_levels: int) -> tuple[np.ndarray, np.ndarray]:
-    """Check a (batched) Dict action; returns (motor (N,), level (N,)) or raises ValueError.
+    """Check a (batched) Dict action; returns (motor (N,) float64, level (N,) intp) or raises
+    ValueError.
 
     Motor commands outside [-1, 1] are allowed and clipped later (documented, Eq. A1);
     NaN/inf, a wrong shape or a level outside [0, num_levels) raise.
@@ -40,13 +42,21 @@ def validate_action(action: Any, num_envs: int, num_levels: int) -> tuple[np.nda
             f"(level), got {type(action).__name__}: {action!r}"
         )
     motor = np.asarray(action["motor"], dtype=np.float64)
-    expected = (1,) if num_envs == 1 else (num_envs, 1)
-    if motor.shape != expected and motor.size != num_envs:
-        raise ValueError(f"action['motor'] must have shape {expected}, got {motor.shape}")
-    motor = motor.reshape(num_envs)
-    if not np.isfinite(motor).all():
+    if motor.shape != (num_envs,):
+        if motor.size != num_envs:
+            expected = (1,) if num_envs == 1 else (num_envs, 1)
+            raise ValueError(f"action['motor'] must have shape {expected}, got {motor.shape}")
+        motor = motor.reshape(num_envs)
+    finite = math.isfinite(motor[0]) if num_envs == 1 else np.isfinite(motor).all()
+    if not finite:
         raise ValueError(f"action['motor'] must be finite, got {motor}")
-    level = np.asarray(action["stiffness"])
+    level = action["stiffness"]
+    if num_envs == 1 and (type(level) is int or isinstance(level, np.integer)):
+        # the common single-env case: one integer level (what Discrete.sample() returns)
+        if not 0 <= level < num_levels:
+            raise ValueError(f"action['stiffness'] must be in [0, {num_levels - 1}], got {level}")
+        return motor, np.full(1, level, dtype=np.intp)
+    level = np.asarray(level)
     if level.size != num_envs:
         raise ValueError(
             f"action['stiffness'] must hold {num_envs} level(s), got shape {level.shape}"
@@ -55,10 +65,9 @@ def validate_action(action: Any, num_envs: int, num_levels: int) -> tuple[np.nda
     if level.dtype.kind not in "iu":
         if level.dtype.kind != "f" or not np.all(np.isfinite(level) & (level == np.round(level))):
             raise ValueError(f"action['stiffness'] must be an integer level, got {level}")
-        level = level.astype(np.intp)
     if np.any((level < 0) | (level >= num_levels)):
         raise ValueError(f"action['stiffness'] must be in [0, {num_levels - 1}], got {level}")
-    return motor, level
+    return motor, level.astype(np.intp, copy=False)
 
 
 class DVSATorqueEnv(gym.Env):
@@ -149,6 +158,7 @@ class DVSATorqueEnv(gym.Env):
         )
         self.task = Task(self.config, num_envs=1)
         self.params: DVSAParams = self.task.params
+        self._num_levels = self.params.num_levels
         self.action_space = action_space(self.params.num_levels)
         self.observation_space = observation_space(self.task)
         if render_mode is not None and render_mode not in self.metadata["render_modes"]:
@@ -170,24 +180,42 @@ class DVSATorqueEnv(gym.Env):
     ) -> tuple[np.ndarray, dict[str, Any]]:
         super().reset(seed=seed)
         self._rngs = [self.np_random]
-        self.task.reset([self.np_random])
+        self.task.reset(self._rngs)
         self._history.clear()
-        obs = self.task.observation(self._rngs)[0].astype(np.float32)
+        obs = self._observe()
         info = self._info()
         self._record(info)
         return obs, info
 
     def step(self, action: dict[str, Any]) -> tuple[np.ndarray, float, bool, bool, dict[str, Any]]:
-        motor, level = validate_action(action, 1, self.params.num_levels)
+        motor, level = validate_action(action, 1, self._num_levels)
         reward, terminated, truncated = self.task.step(motor, level)
-        obs = self.task.observation(self._rngs)[0].astype(np.float32)
+        obs = self._observe()
         info = self._info()
         if self.render_mode is not None:
             self._record(info)
         return obs, float(reward[0]), bool(terminated[0]), bool(truncated[0]), info
 
+    def _observe(self) -> np.ndarray:
+        """A fresh (size,) float32 observation, written by the compiled kernel directly."""
+        out = np.empty((1, self.task.layout.size), dtype=np.float32)
+        return self.task.observation(self._rngs, out)[0]
+
     def _info(self) -> dict[str, Any]:
-        return {key: value[0].item() for key, value in self.task.info().items()}
+        """``Task.info()`` of the one row, as Python scalars."""
+        truth = self.task.truth()[:, 0].tolist()
+        time_s, torque, torque_ref, motor_torque, deflection, stiffness = truth
+        sim = self.task.sim
+        return {
+            "time_s": time_s,
+            "torque": torque,
+            "torque_ref": torque_ref,
+            "motor_torque": motor_torque,
+            "deflection": deflection,
+            "stiffness_level": int(sim.level[0]),
+            "stiffness": stiffness,
+            "switch_blocked": bool(sim.switch_blocked[0]),
+        }
 
     def _record(self, info: dict[str, Any]) -> None:
         if self.render_mode is not None:

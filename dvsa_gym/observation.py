@@ -82,6 +82,25 @@ class ObservationLayout:
     def switch_progress(self) -> int:
         return self.num_preview + 8
 
+    def reference_columns(self) -> tuple[int, ...]:
+        """Columns of the torque reference now and at each preview horizon, in that order."""
+        return (self.torque_ref, *range(self.preview.start, self.preview.stop))
+
+    def entry_columns(self) -> tuple[int, ...]:
+        """Columns of (torque, deflection, deflection rate, motor velocity, load velocity,
+        stiffness level, requested level, switch progress), the order in which the compiled
+        :func:`dvsa_gym.kernels.observe_episodes` writes them."""
+        return (
+            self.torque,
+            self.deflection,
+            self.deflection_rate,
+            self.motor_velocity,
+            self.load_velocity,
+            self.stiffness_level,
+            self.requested_level,
+            self.switch_progress,
+        )
+
     def names(self) -> list[str]:
         """Human-readable name of each entry, in order."""
         preview = [f"torque_ref(t+{h * 1000:g} ms)" for h in self.preview_times]
@@ -130,14 +149,13 @@ def observe(
     """
     n = torque_ref.shape[0]
     obs = np.empty((n, layout.size)) if out is None else out
-    P = layout.num_preview
-    obs[:, : P + 1] = torque_ref
-    obs[:, P + 1] = measurement.torque
-    obs[:, P + 2] = measurement.deflection
-    obs[:, P + 3] = measurement.deflection_rate
-    obs[:, P + 4] = measurement.motor_velocity
-    obs[:, P + 5] = measurement.load_velocity
-    obs[:, P + 6] = stiffness_level
-    obs[:, P + 7] = requested_level
-    obs[:, P + 8] = switch_progress
+    obs[:, list(layout.reference_columns())] = torque_ref
+    obs[:, layout.torque] = measurement.torque
+    obs[:, layout.deflection] = measurement.deflection
+    obs[:, layout.deflection_rate] = measurement.deflection_rate
+    obs[:, layout.motor_velocity] = measurement.motor_velocity
+    obs[:, layout.load_velocity] = measurement.load_velocity
+    obs[:, layout.stiffness_level] = stiffness_level
+    obs[:, layout.requested_level] = requested_level
+    obs[:, layout.switch_progress] = switch_progress
     return obs

@@ -12,6 +12,10 @@ Order of operations in one control period (docs/model.md, "One control period"):
    envelope (Eq. M8, if on) and Coulomb friction (Eq. M9, if on) re-evaluated each inner step;
 4. the sensors are read (Eq. M10): deflection with noise and quantization, torque computed from
    it with the *nominal* stiffness (the controller cannot know the true K), velocities with noise.
+
+The per-row work runs in the compiled kernels of :mod:`dvsa_gym.kernels`; this class owns the
+arrays, builds the ZOH tables (:mod:`dvsa_gym.dynamics`), draws the noise blocks and the
+randomized parameters from each row's Generator, and answers queries.
 """
 
 from __future__ import annotations
@@ -21,8 +25,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from dvsa_gym import dynamics
-from dvsa_gym.dynamics import TH_L, TH_M, W_L, W_M
+from dvsa_gym import dynamics, kernels
+from dvsa_gym.dynamics import TH_M, W_L
 from dvsa_gym.params import DVSAParams, NonIdealities, randomized
 
 
@@ -43,7 +47,10 @@ class Measurement:
 
 
 class Simulator:
-    """N DVSA joints stepped together with one NumPy call per operation.
+    """N DVSA joints stepped together by one compiled call per step (:mod:`dvsa_gym.kernels`).
+
+    The arrays below (``state``, ``level``, ``target``, ...) are updated in place by
+    :meth:`step`; copy them to keep a snapshot.
 
     Args:
         params: nominal parameters (what a model-based controller is told).
@@ -53,6 +60,9 @@ class Simulator:
             ``control_period / substeps``).
         num_envs: N, the leading axis of every array.
     """
+
+    NOISE_BLOCK = 256
+    """Sensor-noise periods drawn per Generator call (one (256, 3) block per row)."""
 
     def __init__(
         self,
@@ -75,17 +85,48 @@ class Simulator:
         self.sim_period = self.control_period / substeps
         self.num_envs = num_envs
         n = num_envs
+        ni = nonidealities
         self._nominal = dynamics.discretize(params, self.sim_period)
         self.nominal_stage_stiffness = self._nominal.stiffness
+        """(stages,) nominal K of every stage [Nm/rad] (read-only)."""
         self.true_params: list[DVSAParams] = [params] * n
+        # Kernel tables (writable copies, so that numba compiles one signature): [A_d | B_d] and
+        # K of every (contact, stage) mode, one table shared by all rows until parameters are
+        # randomized, then one per row (``_table_row`` maps rows to tables).
         self._G = np.concatenate([self._nominal.A_d, self._nominal.B_d], axis=-1)[None]
-        self._cached_transition: np.ndarray | None = None
-        self._any_switching = False
-        self._any_blocked = False
-        self._noise_left = np.zeros(n, dtype=np.intp)
-        self._noise_block = np.zeros((n, self._NOISE_BLOCK, 3))
-        self._K = self._nominal.stiffness[None]
+        self._K = np.array(self._nominal.stiffness)[None]
+        self._nominal_K = np.array(self._nominal.stiffness)
         self._table_row = np.zeros(n, dtype=np.intp)
+        # Scalars of the kernels, in the order documented in dvsa_gym.kernels.
+        self._constants = (
+            float(params.gear_ratio),
+            float(params.switch_deflection_threshold),
+            float(params.switch_duration),
+            int(params.num_levels),
+            int(params.switch_stages),
+            bool(ni.actuation_delay),
+            bool(ni.motor_saturation),
+            float(params.motor_torque_limit),
+            float(params.motor_no_load_speed),
+            float(ni.coulomb_friction),
+            float(ni.friction_smoothing_speed),
+            int(substeps),
+            float(self.sim_period),
+            float(self.control_period),
+            float(ni.deflection_noise_std),
+            float(ni.velocity_noise_std),
+            float(ni.deflection_resolution),
+        )
+        # Sensor noise: row i draws a block of NOISE_BLOCK x 3 standard normals from its own
+        # Generator when its last block is used up (and after a reset), and uses one entry per
+        # reading, last entry first. The entry of reading number m (all rows are read together)
+        # is kept in slot m % NOISE_BLOCK of the ring, so that a reading of all rows takes one
+        # contiguous slice whatever the phase of each row's block.
+        self._noisy = ni.deflection_noise_std > 0.0 or ni.velocity_noise_std > 0.0
+        self._noise_ring = np.zeros((self.NOISE_BLOCK, n, 3))
+        self._noise_left = np.zeros(n, dtype=np.intp)
+        self._readings = 0
+        self._noise_due = self._noisy
         self.state = np.zeros((n, dynamics.STATE_DIM))
         self.level = np.zeros(n, dtype=np.intp)
         self.target = np.zeros(n, dtype=np.intp)
@@ -96,7 +137,29 @@ class Simulator:
         self.motor_torque = np.zeros(n)
         self.switch_blocked = np.zeros(n, dtype=bool)
         self.time = np.zeros(n)
-        self._rows = np.arange(n)
+
+    # ------------------------------------------------------------------ kernel arguments
+    def _joints(self) -> tuple:
+        """The per-row arrays in the order of :mod:`dvsa_gym.kernels` (built on each call, so
+        that a replaced attribute is seen)."""
+        return (
+            self.state,
+            self.level,
+            self.target,
+            self.switch_elapsed,
+            self.contact,
+            self.contact_angle,
+            self.pending_command,
+            self.motor_torque,
+            self.switch_blocked,
+            self.time,
+        )
+
+    def _tables(self) -> tuple:
+        return (self._G, self._table_row, self._K, self._nominal_K)
+
+    def _noise(self) -> tuple:
+        return (self._noise_ring, self._noise_left, self._readings % self.NOISE_BLOCK)
 
     # ------------------------------------------------------------------ reset
     def reset(
@@ -129,11 +192,9 @@ class Simulator:
         self.pending_command[mask] = 0.0
         self.motor_torque[mask] = 0.0
         self.switch_blocked[mask] = False
-        self._any_blocked = bool(self.switch_blocked.any())
         self.time[mask] = 0.0
-        self._any_switching = bool(self.switching.any())
-        self._cached_transition = None
         self._noise_left[mask] = 0
+        self._noise_due = self._noisy
         fraction = self.nonidealities.param_randomization
         if fraction > 0.0:
             self._randomize(rngs, np.flatnonzero(mask), fraction)
@@ -145,7 +206,7 @@ class Simulator:
             n = self.num_envs
             self._G = np.repeat(self._G, n, axis=0)
             self._K = np.repeat(self._K, n, axis=0)
-            self._table_row = np.arange(n)
+            self._table_row = np.arange(n, dtype=np.intp)
         drawn = [randomized(self.params, fraction, rngs[i]) for i in rows]
         K = np.stack([dynamics.stage_stiffness(p) for p in drawn])
         A = np.empty((len(rows), 2, K.shape[1], 4, 4))
@@ -162,16 +223,8 @@ class Simulator:
 
     # ------------------------------------------------------------------ queries
     def _stage(self) -> np.ndarray:
-        if not self._any_switching:
-            return self.level
-        p = self.params
-        S = p.switch_stages
-        stage = np.minimum((self.switch_elapsed / p.switch_duration * S).astype(np.intp), S - 1)
-        return dynamics.stage_index(self.level, self.target, stage, p.num_levels, S)
-
-    @property
-    def _stage_idx(self) -> np.ndarray:
-        return self._stage()
+        """(N,) row of the stage tables of each joint now (its level, or its switch stage)."""
+        return kernels.current_stages(self._joints(), self._constants)
 
     @property
     def stiffness(self) -> np.ndarray:
@@ -206,7 +259,7 @@ class Simulator:
     @property
     def any_blocked(self) -> bool:
         """True when some joint's request was refused in the last step."""
-        return self._any_blocked
+        return bool(self.switch_blocked.any())
 
     @property
     def over_deflection_limit(self) -> np.ndarray:
@@ -222,7 +275,7 @@ class Simulator:
         load_disturbance: np.ndarray | float = 0.0,
         contact: np.ndarray | bool | None = None,
     ) -> None:
-        """Advance one control period.
+        """Advance one control period (:func:`dvsa_gym.kernels.advance_joints`).
 
         Args:
             motor_command: commanded motor torque u [Nm] (motor side), shape (N,).
@@ -232,137 +285,73 @@ class Simulator:
             contact: environment contact on/off; None keeps the current state. At contact
                 onset the environment's rest angle th_c is the load angle at that instant.
         """
-        p, ni = self.params, self.nonidealities
         n = self.num_envs
-        if contact is not None:
-            contact = np.broadcast_to(np.asarray(contact, dtype=bool), (n,))
-            onset = contact & ~self.contact
-            if onset.any():
-                self.contact_angle = np.where(onset, self.state[:, TH_L], self.contact_angle)
-            if (contact != self.contact).any():
-                self._cached_transition = None
-            self.contact = contact.copy()
-
-        # 1. stiffness switch mechanism (D5)
-        if self._any_switching:
-            wants = (self.level == self.target) & (level_request != self.level)
-        else:
-            wants = level_request != self.level
-        if np.count_nonzero(wants):
-            free = np.abs(self.deflection) < p.switch_deflection_threshold
-            start = wants & free
-            self.target = np.where(start, level_request, self.target)
-            self.switch_elapsed = np.where(start, 0.0, self.switch_elapsed)
-            self.switch_blocked = wants & ~free
-            self._any_blocked = bool(np.count_nonzero(self.switch_blocked))
-            if np.count_nonzero(start):
-                self._any_switching = True
-                self._cached_transition = None
-        elif self._any_blocked:
-            self.switch_blocked = np.zeros(n, dtype=bool)
-            self._any_blocked = False
-
-        # 2. actuation delay
-        if ni.actuation_delay:
-            command, self.pending_command = (
-                self.pending_command,
-                np.asarray(motor_command, dtype=float).copy(),
+        level_request = per_row(level_request, n, np.intp)
+        try:
+            kernels.advance_joints(
+                per_row(motor_command, n, np.float64),
+                level_request,
+                per_row(motor_disturbance, n, np.float64),
+                per_row(load_disturbance, n, np.float64),
+                self.contact if contact is None else per_row(contact, n, np.bool_),
+                contact is not None,
+                self._joints(),
+                self._tables(),
+                self._constants,
             )
-        else:
-            command = np.asarray(motor_command, dtype=float)
-        if command.shape != (n,):
-            command = np.broadcast_to(command, (n,)).astype(float)
-
-        # 3. inner ZOH steps, Eq. (M4): x <- [A_d | B_d] [x; w]
-        xw = np.empty((n, dynamics.STATE_DIM + dynamics.INPUT_DIM))
-        xw[:, 4 + dynamics.D_L] = load_disturbance
-        xw[:, 4 + dynamics.TH_C] = self.contact_angle
-        for _ in range(self.substeps):
-            omega_m = self.state[:, W_M]
-            applied = command
-            if ni.motor_saturation:
-                applied = _saturate(command, omega_m, p.motor_torque_limit, p.motor_no_load_speed)
-            motor_side = applied + motor_disturbance
-            if ni.coulomb_friction > 0.0:
-                motor_side = motor_side - ni.coulomb_friction * np.tanh(
-                    omega_m * (1.0 / ni.friction_smoothing_speed)
-                )
-            xw[:, :4] = self.state
-            xw[:, 4 + dynamics.U_MS] = motor_side
-            self.state = np.matmul(self._transition(), xw[:, :, None])[:, :, 0]
-            if self._any_switching:
-                self._advance_switch()
-        self.motor_torque = applied
-        self.time = self.time + self.control_period
-
-    def _transition(self) -> np.ndarray:
-        """[A_d | B_d] of each joint's current (contact, stage) mode, (N, 4, 7); cached while
-        no joint is switching and contact is unchanged."""
-        if self._cached_transition is None:
-            G = self._G[self._table_row, self.contact.astype(np.intp), self._stage()]
-            if self._any_switching:
-                return G
-            self._cached_transition = G
-        return self._cached_transition
-
-    def _advance_switch(self) -> None:
-        p = self.params
-        switching = self.level != self.target
-        self.switch_elapsed = np.where(switching, self.switch_elapsed + self.sim_period, 0.0)
-        done = switching & (self.switch_elapsed >= p.switch_duration - 1e-12)
-        self.level = np.where(done, self.target, self.level)
-        self.switch_elapsed = np.where(done, 0.0, self.switch_elapsed)
-        self._any_switching = bool((self.level != self.target).any())
-        self._cached_transition = None
+        except ValueError:
+            raise ValueError(
+                f"level_request must be in [0, {self.params.num_levels - 1}], got {level_request}"
+            ) from None
 
     # ------------------------------------------------------------------ sensors
-    _NOISE_BLOCK = 256
+    def _refill_noise(self, rngs: Sequence[np.random.Generator]) -> None:
+        """Before a reading: draw a fresh block of NOISE_BLOCK x 3 standard normals for every
+        row that used up its block, row i from ``rngs[i]`` (one Generator call per block keeps
+        the single env fast), and put it in the ring (:func:`dvsa_gym.kernels.place_noise`)."""
+        if not self._noise_due:
+            return
+        rows = np.flatnonzero(self._noise_left == 0)
+        blocks = np.empty((rows.size, self.NOISE_BLOCK, 3))
+        for block, i in zip(blocks, rows.tolist(), strict=True):
+            rngs[i].standard_normal(out=block)
+        kernels.place_noise(self._noise_ring, blocks, rows, self._readings % self.NOISE_BLOCK)
+        self._noise_left[rows] = self.NOISE_BLOCK
+        self._noise_due = False
 
-    def _noise(self, rngs: Sequence[np.random.Generator]) -> np.ndarray:
-        """(3, N) scaled white noise for [z_1, w_m, w_l]; row i draws from ``rngs[i]`` in
-        blocks of 256 periods (one Generator call per block keeps the single env fast)."""
-        empty = self._noise_left == 0
-        if np.count_nonzero(empty):
-            ni = self.nonidealities
-            std = np.array([ni.deflection_noise_std, ni.velocity_noise_std, ni.velocity_noise_std])
-            for i in np.flatnonzero(empty):
-                self._noise_block[i] = rngs[i].standard_normal((self._NOISE_BLOCK, 3)) * std
-            self._noise_left[empty] = self._NOISE_BLOCK
-        self._noise_left -= 1
-        return self._noise_block[self._rows, self._noise_left].T
+    def _count_reading(self, exhausted: int) -> None:
+        """After a reading of all rows: ``exhausted`` rows used up their noise block."""
+        if self._noisy:
+            self._readings += 1
+            self._noise_due = exhausted > 0
 
     def measure(self, rngs: Sequence[np.random.Generator]) -> Measurement:
-        """Read the sensors (Eq. M10); row i draws its noise from ``rngs[i]``."""
-        ni, N = self.nonidealities, self.params.gear_ratio
-        state = self.state
-        z1 = state[:, TH_M] / N - state[:, TH_L]
-        omega_m = state[:, W_M]
-        omega_l = state[:, W_L]
-        if ni.deflection_noise_std > 0.0 or ni.velocity_noise_std > 0.0:
-            noise = self._noise(rngs)
-            z1 = z1 + noise[0]
-            omega_m = omega_m + noise[1]
-            omega_l = omega_l + noise[2]
-        if ni.deflection_resolution > 0.0:
-            q = ni.deflection_resolution
-            z1 = np.rint(z1 * (1.0 / q)) * q
+        """Read the sensors (Eq. M10, :func:`dvsa_gym.kernels.measure_joints`); row i draws its
+        noise from ``rngs[i]``."""
+        self._refill_noise(rngs)
+        out = np.empty((5, self.num_envs))
+        exhausted = kernels.measure_joints(
+            out, self._joints(), self._noise(), self._tables(), self._constants
+        )
+        self._count_reading(exhausted)
         return Measurement(
-            torque=self.nominal_stage_stiffness[self._stage_idx] * z1,
-            deflection=z1,
-            deflection_rate=omega_m / N - omega_l,
-            motor_velocity=omega_m,
-            load_velocity=omega_l,
+            torque=out[0],
+            deflection=out[1],
+            deflection_rate=out[2],
+            motor_velocity=out[3],
+            load_velocity=out[4],
         )
 
 
-def _saturate(
-    command: np.ndarray, omega_m: np.ndarray, limit: float, no_load_speed: float
-) -> np.ndarray:
-    """Eq. (M8): clip u to [-tau_max min(1, 1 + w/w_0), tau_max min(1, 1 - w/w_0)]."""
-    slope = limit / no_load_speed  # torque lost to back-EMF per rad/s
-    upper = limit - slope * np.maximum(omega_m, 0.0)
-    lower = -limit - slope * np.minimum(omega_m, 0.0)
-    return np.minimum(np.maximum(command, lower), upper)
+def per_row(value: np.ndarray | float, n: int, dtype: type) -> np.ndarray:
+    """``value`` as a C-contiguous (n,) array of ``dtype`` (a scalar is broadcast), the one
+    signature the kernels are compiled for."""
+    array = np.asarray(value, dtype=dtype)
+    if array.shape != (n,):
+        if array.size != n and array.size != 1:
+            raise ValueError(f"expected {n} value(s) (one per row), got shape {array.shape}")
+        array = np.broadcast_to(array.reshape(-1) if array.size == n else array.reshape(()), (n,))
+    return np.ascontiguousarray(array)
 
 
 __all__ = ["Measurement", "Simulator", "TH_M", "W_L"]

@@ -2,7 +2,9 @@
 
 This is the batched engine behind both :class:`dvsa_gym.env.DVSATorqueEnv` (N = 1) and
 :class:`dvsa_gym.vector_env.DVSATorqueVectorEnv`; it knows nothing of Gymnasium's API. Action
-scaling, reward and termination are defined here once and documented in ``docs/env.md``.
+scaling, reward and termination are defined here once and documented in ``docs/env.md``; the
+per-step work runs in the compiled kernels :func:`dvsa_gym.kernels.step_episodes` and
+:func:`dvsa_gym.kernels.observe_episodes`.
 """
 
 from __future__ import annotations
@@ -13,7 +15,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from dvsa_gym.observation import DEFAULT_PREVIEW_TIMES, ObservationLayout, observe
+from dvsa_gym import kernels
+from dvsa_gym.observation import DEFAULT_PREVIEW_TIMES, ObservationLayout
 from dvsa_gym.params import (
     DVSAParams,
     NonIdealities,
@@ -21,7 +24,7 @@ from dvsa_gym.params import (
     preset,
 )
 from dvsa_gym.scenarios import Scenario, ScenarioBatch, load_scenario, random_scenario
-from dvsa_gym.simulator import Simulator
+from dvsa_gym.simulator import Simulator, per_row
 
 TORQUE_ERROR_SCALE = 1.0
 """tau_s [Nm]: torque error at which the tracking term of the reward saturates at -1."""
@@ -31,6 +34,10 @@ REFUSAL_WEIGHT = 0.1
 """c_b [-]: penalty for a stiffness request refused under load."""
 WORST_STEP_REWARD = -(1.0 + EFFORT_WEIGHT + REFUSAL_WEIGHT)
 """Lower bound of the per-step reward (Eq. R1)."""
+TRUTH_KEYS = ("time_s", "torque", "torque_ref", "motor_torque", "deflection", "stiffness")
+"""The float entries of ``info``, in the row order of :meth:`Task.truth`."""
+WINDOW_STEPS = 1024
+"""Control steps of scenario sampled per window refill (plus the preview horizon)."""
 
 
 @dataclass(frozen=True)
@@ -107,18 +114,44 @@ class Task:
         self.batch = ScenarioBatch(self.scenarios)
         self.step_count = np.zeros(num_envs, dtype=np.int64)
         self.max_steps = np.ones(num_envs, dtype=np.int64)
-        self._window_size = 1024 + int(self._preview_offsets[-1])
-        self._window = np.zeros((num_envs, self._window_size))
-        self._window_motor_disturbance = np.zeros((num_envs, self._window_size))
-        self._window_load_disturbance = np.zeros((num_envs, self._window_size))
-        self._window_level = np.zeros((num_envs, self._window_size), dtype=np.intp)
-        self._window_contact = np.zeros((num_envs, self._window_size), dtype=bool)
-        self._offsets = self._preview_offsets[None, :]
-        self._reference: np.ndarray | None = None
-        self._has_contact_events = True
-        self._window_start = np.zeros(num_envs, dtype=np.int64)
-        self._rows = np.arange(num_envs)
         self.requested_level = np.zeros(num_envs, dtype=np.intp)
+        # The scenario of every row sampled on the control grid, so that each step is a look-up:
+        # (columns, N) arrays whose column c holds step window_start[i] + c of row i. All rows
+        # share the current column (a partial reset starts the new episodes mid-window), so one
+        # step reads one contiguous (N,) slice of each array; the window is refilled before the
+        # next step would read past its end.
+        self._window_size = WINDOW_STEPS + int(self._preview_offsets[-1])
+        self._lookahead = 1 + int(self._preview_offsets[-1])
+        self._window_start = np.zeros(num_envs, dtype=np.int64)
+        shape = (self._window_size, num_envs)
+        self._window = np.zeros(shape)
+        self._window_motor_disturbance = np.zeros(shape)
+        self._window_load_disturbance = np.zeros(shape)
+        self._window_level = np.zeros(shape, dtype=np.intp)
+        self._window_contact = np.zeros(shape, dtype=bool)
+        self._windows = (
+            self._window,
+            self._window_motor_disturbance,
+            self._window_load_disturbance,
+            self._window_level,
+            self._window_contact,
+        )
+        self._has_contact_events = True
+        self._rows = np.arange(num_envs)
+        self._offsets = self._preview_offsets[None, :]
+        self._reference_columns = np.asarray(self.layout.reference_columns(), dtype=np.intp)
+        self._entry_columns = np.asarray(self.layout.entry_columns(), dtype=np.intp)
+        self._reward_weights = (
+            TORQUE_ERROR_SCALE,
+            EFFORT_WEIGHT,
+            REFUSAL_WEIGHT,
+            WORST_STEP_REWARD,
+        )
+        self._deflection_limit = float(self.params.deflection_limit)
+
+    def _episodes(self) -> tuple:
+        """The per-row episode arrays in the order of :mod:`dvsa_gym.kernels`."""
+        return (self.step_count, self.max_steps, self._window_start, self.requested_level)
 
     # ------------------------------------------------------------------ reset
     def reset(self, rngs: Sequence[np.random.Generator], mask: np.ndarray | None = None) -> None:
@@ -142,41 +175,44 @@ class Task:
         dt = self.config.control_period
         self.max_steps[rows] = [max(1, round(self.scenarios[i].duration / dt)) for i in rows]
         self._has_contact_events = any(s.contact for s in self.scenarios)
-        self._fill_window(rows, np.zeros(rows.size, dtype=np.int64))
+        if rows.size == n:  # every row starts at step 0: restart the window grid
+            self._window_start[:] = 0
+            self._fill_window(rows, 0)
+        else:  # the new episodes start at the current column of the shared grid
+            column = self._column()
+            self._window_start[rows] = -column
+            self._fill_window(rows, column)
         self.requested_level[rows] = initial_level[rows]
-        self._reference = None
 
-    def _fill_window(self, rows: np.ndarray, start: np.ndarray) -> None:
-        """Sample the scenario of ``rows`` on the control grid from step ``start`` onwards:
-        reference, disturbances, stiffness request and contact, so that each step is a lookup."""
+    def _column(self) -> int:
+        """The window column of the current step, the same for every row."""
+        return int(self.step_count[0] - self._window_start[0])
+
+    def _fill_window(self, rows: np.ndarray, first_column: int) -> None:
+        """Sample the scenario of ``rows`` on the control grid into the window columns
+        ``first_column`` ... (column c of row i is its step ``window_start[i] + c``): reference,
+        disturbances, stiffness request and contact, so that each step is a look-up."""
         if rows.size == 0:
             return
-        dt = self.config.control_period
-        t = (start[:, None] + np.arange(self._window_size)[None, :]) * dt
-        self._window[rows] = self.batch.reference_rows(rows, t)
+        columns = np.arange(first_column, self._window_size)
+        t = (self._window_start[rows, None] + columns[None, :]) * self.config.control_period
+        self._window[first_column:, rows] = self.batch.reference_rows(rows, t).T
         d_m, d_l, level, contact = self.batch.schedules_rows(rows, t)
-        self._window_motor_disturbance[rows] = d_m
-        self._window_load_disturbance[rows] = d_l
-        self._window_level[rows] = level
-        self._window_contact[rows] = contact
-        self._window_start[rows] = start
+        self._window_motor_disturbance[first_column:, rows] = d_m.T
+        self._window_load_disturbance[first_column:, rows] = d_l.T
+        self._window_level[first_column:, rows] = level.T
+        self._window_contact[first_column:, rows] = contact.T
 
-    def _window_offset(self) -> np.ndarray:
-        """Index of the current step in each row's window, refilling rows that run out."""
-        offset = self.step_count - self._window_start
-        stale = offset + self._preview_offsets[-1] >= self._window_size
-        if np.count_nonzero(stale):
-            rows = np.flatnonzero(stale)
-            self._fill_window(rows, self.step_count[rows])
-            offset = self.step_count - self._window_start
-        return offset
+    def _refill_windows(self) -> None:
+        """Start a new window at the current step of every row (when the next step would run
+        past the end of the current one)."""
+        self._window_start[:] = self.step_count
+        self._fill_window(self._rows, 0)
 
     def torque_reference(self) -> np.ndarray:
-        """(N, 1 + P) reference now and at the preview horizons [Nm] (cached per step)."""
-        if self._reference is None:
-            offset = self._window_offset()
-            self._reference = self._window[self._rows[:, None], offset[:, None] + self._offsets]
-        return self._reference
+        """(N, 1 + P) reference now and at the preview horizons [Nm]."""
+        columns = (self.step_count - self._window_start)[:, None] + self._offsets
+        return self._window[columns, self._rows[:, None]]
 
     # ------------------------------------------------------------------ step
     def step(
@@ -185,77 +221,94 @@ class Task:
         """Advance one control period; returns (reward, terminated, truncated), each (N,).
 
         ``motor_action`` (N,) is the normalized command a in [-1, 1] (clipped, Eq. A1),
-        ``level_request`` (N,) the stiffness level sent to the mechanism.
+        ``level_request`` (N,) the stiffness level sent to the mechanism. The work is done by
+        :func:`dvsa_gym.kernels.step_episodes` (Eqs. A1, R1, R2 and the physics).
         """
-        p = self.params
-        a = np.minimum(np.maximum(motor_action, -1.0), 1.0)
-        command = a * p.motor_torque_limit
-        offset = self._window_offset()
-        rows = self._rows
-        contact = self._window_contact[rows, offset] if self._has_contact_events else None
-        self.sim.step(
-            command,
-            level_request,
-            self._window_motor_disturbance[rows, offset],
-            self._window_load_disturbance[rows, offset],
-            contact,
-        )
-        self.step_count += 1
-        self._reference = None
-        offset = self._window_offset()
-        self.requested_level = self._window_level[rows, offset]
-
-        # Eq. (R1): r = -min(|tau - tau_ref| / tau_s, 1) - c_u (u / tau_max)^2 - c_b blocked
-        # tau_ref is the reference at the instant the torque is measured (end of the period).
-        self._torque = self.sim.torque
-        error = np.abs(self._torque - self.torque_reference()[:, 0])
-        tracking = np.minimum(error * (1.0 / TORQUE_ERROR_SCALE), 1.0)
-        effort = EFFORT_WEIGHT * (self.sim.motor_torque * (1.0 / p.motor_torque_limit)) ** 2
-        reward = -tracking - effort
-        if self.sim.any_blocked:
-            reward = reward - REFUSAL_WEIGHT * self.sim.switch_blocked
-        terminated = np.abs(self.sim.deflection) > p.deflection_limit
-        if not np.isfinite(self.sim.state).all():
-            terminated |= ~np.isfinite(self.sim.state).all(axis=1)
-        truncated = self.step_count >= self.max_steps
-        if np.count_nonzero(terminated):
-            # Eq. (R2): a limit violation costs the worst reward for every step left, so ending
-            # an episode early can never pay.
-            truncated &= ~terminated
-            left = np.maximum(self.max_steps - self.step_count, 0)
-            reward = np.where(terminated, reward + WORST_STEP_REWARD * left, reward)
+        n = self.num_envs
+        level_request = per_row(level_request, n, np.intp)
+        reward = np.empty(n)
+        terminated = np.empty(n, dtype=bool)
+        truncated = np.empty(n, dtype=bool)
+        sim = self.sim
+        try:
+            stale = kernels.step_episodes(
+                per_row(motor_action, n, np.float64),
+                level_request,
+                self._episodes(),
+                self._windows,
+                self._has_contact_events,
+                self._lookahead,
+                self._deflection_limit,
+                self._reward_weights,
+                reward,
+                terminated,
+                truncated,
+                sim._joints(),
+                sim._tables(),
+                sim._constants,
+            )
+        except ValueError:
+            raise ValueError(
+                f"level_request must be in [0, {self.params.num_levels - 1}], got {level_request}"
+            ) from None
+        if stale:
+            self._refill_windows()
         return reward, terminated, truncated
 
     # ------------------------------------------------------------------ outputs
     def observation(
         self, rngs: Sequence[np.random.Generator], out: np.ndarray | None = None
     ) -> np.ndarray:
-        """(N, size) observation: sensor readings, reference with preview, levels."""
-        m = self.sim.measure(rngs)
-        return observe(
-            self.layout,
-            self.torque_reference(),
-            m,
-            self.sim.level,
-            self.requested_level,
-            self.sim.switch_progress,
+        """(N, size) observation: sensor readings (Eq. M10), reference with preview, levels.
+
+        ``out``, if given, is a C-contiguous (N, size) float64 or float32 array to fill (the
+        envs fill a fresh float32 array); row i draws its sensor noise from ``rngs[i]``.
+        """
+        n, size = self.num_envs, self.layout.size
+        if out is None:
+            out = np.empty((n, size))
+        elif out.shape != (n, size):
+            raise ValueError(f"out must have shape {(n, size)}, got {out.shape}")
+        sim = self.sim
+        sim._refill_noise(rngs)
+        exhausted = kernels.observe_episodes(
             out,
+            self._episodes(),
+            self._window,
+            self._preview_offsets,
+            self._reference_columns,
+            self._entry_columns,
+            sim._joints(),
+            sim._noise(),
+            sim._tables(),
+            sim._constants,
         )
+        sim._count_reading(exhausted)
+        return out
+
+    def truth(self) -> np.ndarray:
+        """(6, N) physical truth in SI units, rows in :data:`TRUTH_KEYS` order: time [s], true
+        torque [Nm], torque reference [Nm], applied motor torque [Nm], deflection [rad] and
+        true stiffness [Nm/rad]; computed afresh on each call."""
+        out = np.empty((len(TRUTH_KEYS), self.num_envs))
+        sim = self.sim
+        kernels.episode_truth(
+            out, self._episodes(), self._window, sim._joints(), sim._tables(), sim._constants
+        )
+        return out
 
     def info(self) -> dict[str, np.ndarray]:
         """Physical truth in SI units, arrays of shape (N,) (keys documented in docs/env.md)."""
-        sim = self.sim
-        stiffness = sim.stiffness
-        deflection = sim.deflection
+        time_s, torque, torque_ref, motor_torque, deflection, stiffness = self.truth()
         return {
-            "time_s": sim.time.copy(),
-            "torque": stiffness * deflection,
-            "torque_ref": self.torque_reference()[:, 0].copy(),
-            "motor_torque": np.array(sim.motor_torque, dtype=float),
+            "time_s": time_s,
+            "torque": torque,
+            "torque_ref": torque_ref,
+            "motor_torque": motor_torque,
             "deflection": deflection,
-            "stiffness_level": sim.level.copy(),
+            "stiffness_level": self.sim.level.copy(),
             "stiffness": stiffness,
-            "switch_blocked": sim.switch_blocked.copy(),
+            "switch_blocked": self.sim.switch_blocked.copy(),
         }
 
     def scenario_of(self, row: int) -> Scenario:

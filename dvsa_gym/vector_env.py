@@ -1,4 +1,4 @@
-"""Native vector env: N DVSA joints stepped in one NumPy call per operation.
+"""Native vector env: N DVSA joints stepped by one compiled call per step.
 
 Reached with ``gymnasium.make_vec("DVSA-Torque-v0", num_envs=N)`` (``vector_entry_point``). It
 runs the same :class:`dvsa_gym.task.Task` as the single env, so physics, reward and observation
@@ -73,7 +73,6 @@ class DVSATorqueVectorEnv(VectorEnv):
         self.observation_space = batch_space(self.single_observation_space, num_envs)
         self._rngs = [seeding.np_random()[0] for _ in range(num_envs)]
         self._needs_reset = np.zeros(num_envs, dtype=bool)
-        self._obs = np.empty((num_envs, self.task.layout.size))
 
     def reset(
         self, *, seed: int | list[int] | None = None, options: dict[str, Any] | None = None
@@ -113,4 +112,6 @@ class DVSATorqueVectorEnv(VectorEnv):
         return self._observe(), reward, terminated, truncated, info
 
     def _observe(self) -> np.ndarray:
-        return self.task.observation(self._rngs, self._obs).astype(np.float32)
+        """A fresh (N, size) float32 observation, written by the compiled kernel directly."""
+        out = np.empty((self.num_envs, self.task.layout.size), dtype=np.float32)
+        return self.task.observation(self._rngs, out)

@@ -1,0 +1,470 @@
+"""Compiled per-step kernels: the hot loops of the simulator and of the task.
+
+The kernels are ``numba.njit(cache=True)`` functions that loop over the N rows of a batch with
+plain scalar code, so one env (N = 1) pays a few compiled calls per step instead of ~80 small
+NumPy calls, and N envs pay one pass over memory. The same kernels serve the single env, the
+native vector env and controllers on the bare :class:`dvsa_gym.simulator.Simulator`; there is no
+second implementation of the physics. The matrices and tables they index (A_d, B_d of Eq. M4 for
+every (contact, stage) mode) are built by :mod:`dvsa_gym.dynamics` with SciPy's ``expm``.
+
+What is implemented (equations of ``docs/model.md``):
+
+- :func:`advance_joints`: the switch mechanism (D5), the actuation delay, motor saturation
+  (Eq. M8, :func:`saturate`), Coulomb friction (Eq. M9, :func:`coulomb_friction`) and the exact
+  ZOH step (Eq. M4);
+- :func:`measure_joints`: the sensors (Eq. M10): noise, quantization, nominal-stiffness torque;
+- :func:`true_torques`: the true torque, deflection and stiffness (Eq. M3);
+- :func:`step_episodes`, :func:`observe_episodes`, :func:`episode_truth`: the task around the
+  joints: action scaling (Eq. A1), reward (Eqs. R1, R2), termination, scenario look-ups and the
+  observation.
+
+The batch functions take whole arrays and are called once per step (also from one another);
+only scalar helpers are called once per row, because handing arrays to a compiled function costs
+reference counting on every call. All kernels live in this one module on purpose: numba's cache
+is keyed on the source file of the compiled function only, so a kernel in another file would
+keep running a stale copy of a function edited here.
+
+The kernels take the simulator's arrays as tuples, in these orders (built by
+``Simulator._joints()``, ``Simulator._tables()``, ``Simulator._noise()`` and
+``Simulator._constants``):
+
+- ``joints``: (state (N, 4), level, target, switch_elapsed, contact, contact_angle,
+  pending_command, motor_torque, switch_blocked, time), each (N,) after ``state``;
+- ``tables``: (transition (T, 2, S, 4, 7) = [A_d | B_d] per table, contact and stage,
+  table_row (N,) = each row's table, true_stiffness (T, S) [Nm/rad], nominal_stiffness (S,));
+- ``noise``: (noise_ring (B, N, 3) standard normals for [z_1, w_m, w_l], noise_left (N,) entries
+  left in each row's block, slot of this reading in the ring), see :func:`place_noise`;
+- ``constants``: (gear_ratio, switch_threshold, switch_duration, num_levels, num_stages,
+  actuation_delay, motor_saturation, torque_limit, no_load_speed, coulomb_friction,
+  smoothing_speed, substeps, sim_period, control_period, deflection_noise_std,
+  velocity_noise_std, deflection_resolution), see :meth:`Simulator.__init__`.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+from numba import njit
+from numba.extending import register_jitable
+
+TH_M, W_M, TH_L, W_L = 0, 1, 2, 3
+"""State components x = [th_m, w_m, th_l, w_l] (same order as :mod:`dvsa_gym.dynamics`)."""
+SWITCH_DONE_TOLERANCE = 1e-12
+"""[s] a switch ends when its elapsed time reaches switch_duration within this rounding slack."""
+
+
+# ------------------------------------------------------------------- scalar helpers (per row)
+@register_jitable
+def stage_index(level, target, stage, num_levels, num_stages):
+    """Row of :func:`dvsa_gym.dynamics.stage_stiffness` for one joint: ``level`` when idle
+    (level == target), else stage ``stage`` of the switch level -> target (pairs in the order of
+    :func:`dvsa_gym.dynamics.switch_pairs`)."""
+    if level == target:
+        return level
+    pair = level * (num_levels - 1) + target - (1 if target > level else 0)
+    return num_levels + pair * num_stages + stage
+
+
+@register_jitable
+def current_stage(level, target, switch_elapsed, switch_duration, num_levels, num_stages):
+    """Stage-table row of one joint now: during a switch the stiffness moves in ``num_stages``
+    piecewise-constant stages of switch_duration / num_stages each (decision D5)."""
+    if level == target:
+        return level
+    stage = min(int(switch_elapsed / switch_duration * num_stages), num_stages - 1)
+    return stage_index(level, target, stage, num_levels, num_stages)
+
+
+@register_jitable
+def saturate(command, omega_m, torque_limit, no_load_speed):
+    """Eq. (M8): clip u to [-tau_max - c min(w_m, 0), tau_max - c max(w_m, 0)], c = tau_max/w_0:
+    the driving torque falls linearly to 0 at the no-load speed, braking keeps tau_max [Nm]."""
+    slope = torque_limit / no_load_speed  # torque lost to back-EMF per rad/s
+    upper = torque_limit - slope * max(omega_m, 0.0)
+    lower = -torque_limit - slope * min(omega_m, 0.0)
+    return min(max(command, lower), upper)
+
+
+@register_jitable
+def coulomb_friction(omega_m, friction, smoothing_speed):
+    """Eq. (M9): motor-side Coulomb friction F_c tanh(w_m / w_s) [Nm] (opposes the motion)."""
+    return friction * math.tanh(omega_m * (1.0 / smoothing_speed))
+
+
+# ---------------------------------------------------------------------------- joint batches
+@njit(cache=True)
+def advance_joints(
+    motor_command,
+    level_request,
+    motor_disturbance,
+    load_disturbance,
+    contact_request,
+    set_contact,
+    joints,
+    tables,
+    constants,
+):
+    """One control period of every joint (docs/model.md, "One control period").
+
+    Per row:
+
+    1. contact: if ``set_contact``, the contact state becomes ``contact_request``; at onset the
+       environment's rest angle th_c is the load angle (D3);
+    2. the stiffness request starts a switch only if the joint is idle at another level and
+       |z_1| < switch_threshold, else it is refused (``switch_blocked``); requests during a
+       switch are ignored (D5);
+    3. the command passes the one-period actuation delay (if on);
+    4. ``substeps`` ZOH steps x <- A_d x + B_d [u_ms, d_l, th_c] (Eq. M4), each with the motor
+       torque limited to the torque-speed envelope (Eq. M8, if on) and Coulomb friction
+       (Eq. M9, if F_c > 0) at the step's start velocity, u_ms = u + d_m - friction, and the
+       switch advanced by one simulation period.
+
+    Args:
+        motor_command: commanded motor torque u [Nm], (N,).
+        level_request: requested stiffness levels, (N,) ints; all are checked to lie in
+            [0, num_levels) before any row moves (ValueError otherwise).
+        motor_disturbance, load_disturbance: d_m, d_l [Nm], (N,), held over the period.
+        contact_request: (N,) contact state to apply if ``set_contact``.
+        joints, tables, constants: the simulator's tuples (module docstring).
+    """
+    (
+        state,
+        level,
+        target,
+        switch_elapsed,
+        contact,
+        contact_angle,
+        pending_command,
+        motor_torque,
+        switch_blocked,
+        time,
+    ) = joints
+    transition, table_row, _, _ = tables
+    (
+        gear_ratio,
+        switch_threshold,
+        switch_duration,
+        num_levels,
+        num_stages,
+        actuation_delay,
+        motor_saturation,
+        torque_limit,
+        no_load_speed,
+        friction,
+        smoothing_speed,
+        substeps,
+        sim_period,
+        control_period,
+        _,
+        _,
+        _,
+    ) = constants
+    for i in range(level_request.shape[0]):
+        if level_request[i] < 0 or level_request[i] >= num_levels:
+            raise ValueError("level_request holds a level outside [0, num_levels)")
+
+    for i in range(motor_command.shape[0]):
+        if set_contact:
+            if contact_request[i] and not contact[i]:
+                contact_angle[i] = state[i, TH_L]
+            contact[i] = contact_request[i]
+
+        # Switch mechanism (D5), on z_1 = th_m / N - th_l at the start of the period (Eq. M3).
+        deflection = state[i, TH_M] / gear_ratio - state[i, TH_L]
+        switch_blocked[i] = False
+        if level[i] == target[i] and level_request[i] != level[i]:
+            if abs(deflection) < switch_threshold:
+                target[i] = level_request[i]
+                switch_elapsed[i] = 0.0
+            else:
+                switch_blocked[i] = True
+
+        if actuation_delay:
+            command = pending_command[i]
+            pending_command[i] = motor_command[i]
+        else:
+            command = motor_command[i]
+
+        table = table_row[i]
+        in_contact = 1 if contact[i] else 0
+        d_m = motor_disturbance[i]
+        d_l = load_disturbance[i]
+        angle = contact_angle[i]
+        applied = command
+        for _ in range(substeps):
+            x0, x1, x2, x3 = state[i, TH_M], state[i, W_M], state[i, TH_L], state[i, W_L]
+            if motor_saturation:
+                applied = saturate(command, x1, torque_limit, no_load_speed)
+            motor_side = applied + d_m
+            if friction > 0.0:
+                motor_side = motor_side - coulomb_friction(x1, friction, smoothing_speed)
+            stage = current_stage(
+                level[i], target[i], switch_elapsed[i], switch_duration, num_levels, num_stages
+            )
+            # Eq. (M4) with [A_d | B_d] of this row's (table, contact, stage) mode.
+            mode = (table, in_contact, stage)
+            for r in range(4):
+                state[i, r] = (
+                    transition[mode + (r, 0)] * x0
+                    + transition[mode + (r, 1)] * x1
+                    + transition[mode + (r, 2)] * x2
+                    + transition[mode + (r, 3)] * x3
+                    + transition[mode + (r, 4)] * motor_side
+                    + transition[mode + (r, 5)] * d_l
+                    + transition[mode + (r, 6)] * angle
+                )
+            if level[i] != target[i]:  # the blocks slide on for one simulation period
+                switch_elapsed[i] += sim_period
+                if switch_elapsed[i] >= switch_duration - SWITCH_DONE_TOLERANCE:
+                    level[i] = target[i]
+                    switch_elapsed[i] = 0.0
+        motor_torque[i] = applied
+        time[i] += control_period
+
+
+@njit(cache=True)
+def measure_joints(out, joints, noise, tables, constants):
+    """Eq. (M10), the sensors of every joint, into ``out`` (5, N): measured torque [Nm],
+    deflection z_1 [rad], deflection rate z_2 = w_m / N - w_l [rad/s], w_m and w_l [rad/s].
+
+    White noise (the row's next pre-drawn standard normal times the standard deviation) on z_1,
+    w_m and w_l; z_1 quantized to the encoder resolution; torque = nominal K of the current stage
+    times the measured z_1 (the controller cannot know the true K). The caller refills used-up
+    noise blocks from each row's own Generator first. Returns how many rows used up their block.
+    """
+    state, level, target, switch_elapsed = joints[0], joints[1], joints[2], joints[3]
+    nominal_stiffness = tables[3]
+    noise_ring, noise_left, slot = noise
+    gear_ratio, switch_duration = constants[0], constants[2]
+    num_levels, num_stages = constants[3], constants[4]
+    deflection_noise_std, velocity_noise_std, resolution = constants[14:17]
+    noisy = deflection_noise_std > 0.0 or velocity_noise_std > 0.0
+    exhausted = 0
+    for i in range(out.shape[1]):
+        deflection = state[i, TH_M] / gear_ratio - state[i, TH_L]
+        omega_m = state[i, W_M]
+        omega_l = state[i, W_L]
+        if noisy:
+            noise_left[i] -= 1
+            exhausted += noise_left[i] == 0
+            deflection = deflection + noise_ring[slot, i, 0] * deflection_noise_std
+            omega_m = omega_m + noise_ring[slot, i, 1] * velocity_noise_std
+            omega_l = omega_l + noise_ring[slot, i, 2] * velocity_noise_std
+        if resolution > 0.0:
+            deflection = np.rint(deflection * (1.0 / resolution)) * resolution
+        stage = current_stage(
+            level[i], target[i], switch_elapsed[i], switch_duration, num_levels, num_stages
+        )
+        out[0, i] = nominal_stiffness[stage] * deflection
+        out[1, i] = deflection
+        out[2, i] = omega_m / gear_ratio - omega_l
+        out[3, i] = omega_m
+        out[4, i] = omega_l
+    return exhausted
+
+
+@njit(cache=True)
+def place_noise(noise_ring, blocks, rows, slot):
+    """Put fresh noise blocks (R, B, 3), drawn for ``rows`` at the reading in ring slot ``slot``,
+    into ``noise_ring`` (B, N, 3): the block's entries are used last first, so entry B - 1 - j
+    serves the j-th reading from now, which reads slot (slot + j) mod B."""
+    size = noise_ring.shape[0]
+    for r in range(rows.shape[0]):
+        i = rows[r]
+        for j in range(size):
+            position = (slot + j) % size
+            for c in range(3):
+                noise_ring[position, i, c] = blocks[r, size - 1 - j, c]
+
+
+@njit(cache=True)
+def true_torques(out, joints, tables, constants):
+    """The truth of every joint into ``out`` (3, N): torque tau = K z_1 [Nm] (Eq. M3),
+    deflection z_1 = th_m / N - th_l [rad] and the true K of its current stage [Nm/rad]."""
+    state, level, target, switch_elapsed = joints[0], joints[1], joints[2], joints[3]
+    table_row, true_stiffness = tables[1], tables[2]
+    gear_ratio, switch_duration = constants[0], constants[2]
+    num_levels, num_stages = constants[3], constants[4]
+    for i in range(out.shape[1]):
+        deflection = state[i, TH_M] / gear_ratio - state[i, TH_L]
+        stage = current_stage(
+            level[i], target[i], switch_elapsed[i], switch_duration, num_levels, num_stages
+        )
+        stiffness = true_stiffness[table_row[i], stage]
+        out[0, i] = stiffness * deflection
+        out[1, i] = deflection
+        out[2, i] = stiffness
+
+
+@njit(cache=True)
+def current_stages(joints, constants):
+    """(N,) stage-table row of every joint now (see :func:`current_stage`)."""
+    level, target, switch_elapsed = joints[1], joints[2], joints[3]
+    switch_duration, num_levels, num_stages = constants[2], constants[3], constants[4]
+    out = np.empty(level.shape[0], dtype=np.intp)
+    for i in range(level.shape[0]):
+        out[i] = current_stage(
+            level[i], target[i], switch_elapsed[i], switch_duration, num_levels, num_stages
+        )
+    return out
+
+
+# ------------------------------------------------------------------------------ task batches
+@njit(cache=True)
+def step_episodes(
+    motor_action,
+    level_request,
+    episodes,
+    windows,
+    has_contact_events,
+    lookahead,
+    deflection_limit,
+    reward_weights,
+    reward,
+    terminated,
+    truncated,
+    joints,
+    tables,
+    constants,
+):
+    """:meth:`Task.step` for every row; writes ``reward``, ``terminated`` and ``truncated`` (N,).
+
+    Per row: u = clip(a, -1, 1) tau_max (Eq. A1); the scenario's disturbances and contact of
+    this step are looked up in the row's window; :func:`advance_joints`; then, at the end of the
+    period, the scenario's next level request is looked up, and
+
+    r = -min(|tau - tau_ref| / tau_s, 1) - c_u (u / tau_max)^2 - c_b [refused]   (Eq. R1)
+
+    with the true torque tau and the reference at the same instant. Terminated: |z_1| beyond
+    ``deflection_limit`` or a non-finite state; a termination adds the worst step reward for
+    every step left (Eq. R2) and is never also a truncation. Truncated: the scenario's end.
+
+    Args:
+        motor_action: normalized motor commands a, (N,).
+        level_request: stiffness levels sent to the mechanism, (N,).
+        episodes: (step_count, max_steps, window_start, requested_level), (N,) each.
+        windows: (reference, motor_disturbance, load_disturbance, level, contact), (W, N) each:
+            the scenario sampled on the control grid; column c of row i is its step
+            ``window_start[i] + c``.
+        has_contact_events: apply the window's contact state (else contact stays as it is).
+        lookahead: 1 + the largest preview offset [steps]: how far past the current step the
+            next step and the observation after it read.
+        deflection_limit: |z_1| [rad] beyond which the episode terminates.
+        reward_weights: (tau_s, c_u, c_b, worst_step_reward) of Eqs. (R1), (R2).
+        joints, tables, constants: the simulator's tuples (module docstring).
+
+    Returns:
+        How many rows must have their window refilled before the next step.
+    """
+    step_count, max_steps, window_start, requested_level = episodes
+    reference, motor_disturbance, load_disturbance, level_window, contact_window = windows
+    torque_error_scale, effort_weight, refusal_weight, worst_step_reward = reward_weights
+    state, motor_torque, switch_blocked = joints[0], joints[7], joints[8]
+    torque_limit = constants[7]
+    n = motor_action.shape[0]
+    command = np.empty(n)
+    d_m = np.empty(n)
+    d_l = np.empty(n)
+    contact = np.empty(n, dtype=np.bool_)
+    for i in range(n):
+        offset = step_count[i] - window_start[i]
+        command[i] = min(max(motor_action[i], -1.0), 1.0) * torque_limit
+        d_m[i] = motor_disturbance[offset, i]
+        d_l[i] = load_disturbance[offset, i]
+        contact[i] = contact_window[offset, i]
+
+    advance_joints(
+        command, level_request, d_m, d_l, contact, has_contact_events, joints, tables, constants
+    )
+
+    truth = np.empty((3, n))
+    true_torques(truth, joints, tables, constants)
+    window_size = reference.shape[0]
+    stale = 0
+    for i in range(n):
+        step_count[i] += 1
+        offset = step_count[i] - window_start[i]
+        requested_level[i] = level_window[offset, i]
+        error = abs(truth[0, i] - reference[offset, i])
+        tracking = min(error * (1.0 / torque_error_scale), 1.0)
+        effort = effort_weight * (motor_torque[i] * (1.0 / torque_limit)) ** 2
+        r = -tracking - effort
+        if switch_blocked[i]:
+            r = r - refusal_weight
+        finite = (
+            math.isfinite(state[i, TH_M])
+            and math.isfinite(state[i, W_M])
+            and math.isfinite(state[i, TH_L])
+            and math.isfinite(state[i, W_L])
+        )
+        ended = abs(truth[1, i]) > deflection_limit or not finite
+        terminated[i] = ended
+        truncated[i] = step_count[i] >= max_steps[i] and not ended
+        if ended:
+            left = max(max_steps[i] - step_count[i], 0)
+            r = r + worst_step_reward * left
+        reward[i] = r
+        if offset + lookahead >= window_size:
+            stale += 1
+    return stale
+
+
+@njit(cache=True)
+def observe_episodes(
+    obs,
+    episodes,
+    reference,
+    reference_offsets,
+    reference_columns,
+    entry_columns,
+    joints,
+    noise,
+    tables,
+    constants,
+):
+    """:meth:`Task.observation` for every row into ``obs`` (N, size), float32 or float64.
+
+    Writes the torque reference now and at the preview offsets [steps] into
+    ``reference_columns``, and the readings of :func:`measure_joints` (Eq. M10), the current and
+    the requested level and the switch progress into ``entry_columns`` = (torque, deflection,
+    deflection rate, w_m, w_l, level, requested level, switch progress), the column indices of
+    :class:`dvsa_gym.observation.ObservationLayout`. Returns how many rows used up their noise
+    block.
+    """
+    step_count, _, window_start, requested_level = episodes
+    level, target, switch_elapsed = joints[1], joints[2], joints[3]
+    switch_duration = constants[2]
+    n = obs.shape[0]
+    readings = np.empty((5, n))
+    exhausted = measure_joints(readings, joints, noise, tables, constants)
+    for i in range(n):
+        offset = step_count[i] - window_start[i]
+        for j in range(reference_offsets.shape[0]):
+            obs[i, reference_columns[j]] = reference[offset + reference_offsets[j], i]
+        for j in range(5):
+            obs[i, entry_columns[j]] = readings[j, i]
+        obs[i, entry_columns[5]] = level[i]
+        obs[i, entry_columns[6]] = requested_level[i]
+        switching = level[i] != target[i]
+        obs[i, entry_columns[7]] = switch_elapsed[i] / switch_duration if switching else 0.0
+    return exhausted
+
+
+@njit(cache=True)
+def episode_truth(out, episodes, reference, joints, tables, constants):
+    """The physical truth of every row into ``out`` (6, N): time [s], true torque K z_1 [Nm]
+    (Eq. M3), torque reference now [Nm], applied motor torque [Nm], true deflection [rad] and
+    true stiffness of the current stage [Nm/rad]."""
+    step_count, _, window_start, _ = episodes
+    motor_torque, time = joints[7], joints[9]
+    n = out.shape[1]
+    truth = np.empty((3, n))
+    true_torques(truth, joints, tables, constants)
+    for i in range(n):
+        out[0, i] = time[i]
+        out[1, i] = truth[0, i]
+        out[2, i] = reference[step_count[i] - window_start[i], i]
+        out[3, i] = motor_torque[i]
+        out[4, i] = truth[1, i]
+        out[5, i] = truth[2, i]
