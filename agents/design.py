@@ -25,8 +25,8 @@ Procedure (docs/controllers.md, "Gain design"), reproducible from a seed:
    population x plants), so the whole design takes about a minute on two cores. ``pid`` has one
    gain set scored by the sum of its costs over the four levels; ``gs``, ``drc`` and ``drc-i``
    have one set per level.
-5. Verification: each designed controller is rerun for ``verify_duration`` seconds; the step
-   metrics go into the file next to the gains.
+5. Verification (:mod:`agents.verification`): nominal, realistic, mismatch and fixed-gain
+   checks; their metrics go into the file under ``"checks"`` and are printed as tables.
 """
 
 from __future__ import annotations
@@ -47,6 +47,7 @@ from agents.gain_scheduling import GainScheduledPID
 from agents.gains import GAINS_PATH, REGENERATE, params_record
 from agents.pid import PID, PIDGains
 from agents.rollout import StepMetrics, simulate, step_metrics
+from agents.verification import gains_table, mismatch_plants, run_checks, tables
 from dvsa_gym.params import DVSAParams, NonIdealities
 from dvsa_gym.simulator import Simulator
 
@@ -91,8 +92,6 @@ class DesignConfig:
     """Length of the design step responses [s]: 0.1 s for the controllers that must settle in
     20-50 ms; 0.3 s for the one-gain-set PID, whose slow integral action needs longer (the
     paper's PID takes 0.455 s at the lowest level, Sec. 5.1)."""
-    verify_duration: float = 0.5
-    """Length of the verification step responses [s]."""
     step: float = 1.0
     """Height of the design step [Nm] (paper Sec. 5.1)."""
     population: int = 32
@@ -194,18 +193,6 @@ def drc_controller(
 ) -> Controller:
     gains = DRCGains(**x)
     return DRC(params, dt, [gains] * params.num_levels, integral=integral)
-
-
-def mismatch_plants(params: DVSAParams, fraction: float) -> list[tuple[str, DVSAParams]]:
-    """The eight single-parameter mismatch cases: one of J_m, J_l, B_m, B_l times 1 -/+ f."""
-    cases = []
-    for name in ("motor_inertia", "load_inertia", "motor_damping", "load_damping"):
-        for sign in (-1, 1):
-            value = getattr(params, name) * (1 + sign * fraction)
-            cases.append(
-                (f"{name}{'+' if sign > 0 else '-'}{fraction:g}", params.replace(**{name: value}))
-            )
-    return cases
 
 
 @dataclass(frozen=True)
@@ -376,47 +363,6 @@ def design(
     }
 
 
-def build(name: str, params: DVSAParams, control_period: float, path: str | Path | None = None):
-    """A designed controller from the gains file (the same path as ``make_controller``)."""
-    from agents import make_controller
-
-    return make_controller(name, params, control_period, gains_path=path)
-
-
-def verify(name: str, params: DVSAParams, config: DesignConfig, path: Path) -> dict:
-    """Step metrics of the designed controller at each level (nominal, ideal)."""
-    L = params.num_levels
-    dt = config.control_period
-    controller = build(name, params, dt, path)
-    sim = Simulator(params, NonIdealities.ideal(), dt, num_envs=L)
-    steps = round(config.verify_duration / dt)
-    m = step_metrics(simulate(controller, sim, config.step, steps, initial_level=np.arange(L)))
-    return {
-        "duration": config.verify_duration,
-        "overshoot": m.overshoot.tolist(),
-        "settling_time": m.settling_time.tolist(),
-        "peak_motor_torque": m.peak_motor_torque.tolist(),
-        "final_error": m.final_error.tolist(),
-        "iae": m.iae.tolist(),
-    }
-
-
-def table(data: dict) -> str:
-    """Human-readable table of the verification metrics."""
-    lines = ["controller level  settle[ms]  overshoot[%]  max|u|[Nm]  final err[%]"]
-    for name in CONTROLLERS:
-        if name not in data:
-            continue
-        m = data[name]["metrics"]
-        for level in range(len(m["overshoot"])):
-            lines.append(
-                f"{name:10s} {level:5d}  {1e3 * m['settling_time'][level]:10.2f}  "
-                f"{100 * m['overshoot'][level]:12.3f}  {m['peak_motor_torque'][level]:10.4f}  "
-                f"{100 * m['final_error'][level]:12.4f}"
-            )
-    return "\n".join(lines)
-
-
 def parse_args(argv: list[str] | None = None) -> argparse.Namespace:
     defaults = DesignConfig()
     parser = argparse.ArgumentParser(
@@ -490,11 +436,12 @@ def main(argv: list[str] | None = None) -> None:
         elif name in previous:
             data[name] = previous[name]
     args.output.write_text(json.dumps(data, indent=2) + "\n")
-    for name in CONTROLLERS:
-        if name in data:
-            data[name]["metrics"] = verify(name, params, config, args.output)
+    print("verifying ...", flush=True)
+    data["checks"] = run_checks(data, params, config.control_period, args.output)
     args.output.write_text(json.dumps(data, indent=2) + "\n")
-    print(table(data))
+    print(gains_table(data))
+    print()
+    print(tables(data))
     print(f"wrote {args.output}")
 
 

@@ -19,9 +19,14 @@ z_2 and load velocity x_2 = w_l, and the nominal stiffness K^ of the current lev
 
     h = \\sum_i (\\theta_{i,max} - \\theta_{i,min}) |\\psi_i| + \\delta          \\qquad (C7)
 
-Nominal closed loop: e_1 and e_2 decay with poles -k_1 and -(k_2 + k_s)/theta_0 (Eq. C8); with
-the robust term, V = theta_0 e_2^2 / 2 obeys V' <= -(k_2 + k_s) e_2^2 + epsilon whenever the
-ceiling k_s,max is not active (conditions i, ii of Eq. 18).
+    \\theta_0 \\dot e_2 = -(k_2 + k_s) e_2 - \\psi^T \\tilde\\theta + \\Delta       \\qquad (C8)
+
+    \\varepsilon = h^{*2} / (4 k_{s,max}),  h^* = h \\text{ at the steady state of a }
+    \\tau^* \\text{ step}                                                        \\qquad (C9)
+
+Nominally e_1 and e_2 decay with poles -k_1 and -(k_2 + k_s)/theta_0 (Eq. C8); with the robust
+term, V = theta_0 e_2^2 / 2 obeys V' <= -k_2 e_2^2 + epsilon whenever the ceiling k_s,max is
+not active (conditions i, ii of Eq. 18).
 
 Choices, each explained in docs/controllers.md:
 
@@ -33,11 +38,14 @@ Choices, each explained in docs/controllers.md:
   the tightest member of the family ||D^-1 (theta_max - theta_min)|| ||D psi|| over diagonal
   scalings D, i.e. the same bound written per regressor.
 - k_s,max: the robust gain is capped at a fraction of theta_0 / T, beyond which the sampled
-  e_2 loop (one period of delay on the hardware) stops being well damped.
+  e_2 loop (one period of delay on the hardware) stops being well damped; epsilon (Eq. C9)
+  puts the cap exactly at the steady state of the paper's 1 Nm test, so the robust gain
+  varies with h over the operating range instead of being negligible or always capped.
 - ``integral=True`` (controller name ``drc-i``) adds u_I with u_I' = -k_I (tau^ - tau_d): a
   deviation from the paper, so that a constant model mismatch (any theta, contact) leaves no
   steady-state torque error. k_I = p_I k_1 (k_2 + k_s0) / K^ puts the added closed-loop pole near
-  -p_I (k_s0 the robust gain at h = delta).
+  -p_I (k_s0 the robust gain at h = delta). The integral is frozen while saturated and while a
+  stiffness switch runs.
 """
 
 from __future__ import annotations
