@@ -369,7 +369,7 @@ def parse_args(argv: list[str] | None = None) -> argparse.Namespace:
         prog="python -m agents.design",
         description="Design PID, gain-scheduled PID, DRC and DRC-I gains (1 Nm step at every "
         "level on the nominal model: ideal, with the one-period delay, with sensor noise; "
-        "drc-i also on +/-30 %% mismatch plants), check them and write agents/gains.json.",
+        "drc-i also on +/-30 % mismatch plants), check them and write agents/gains.json.",
     )
     parser.add_argument(
         "--output",
