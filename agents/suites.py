@@ -1,0 +1,244 @@
+"""Evaluation cases and the named suites of ``evaluate.py``, as data.
+
+An :class:`EvalCase` is one scenario run on one *plant* (the parameters the env simulates) with
+one set of non-idealities, for a few seeds. The controller under test never sees the plant: it
+is always built with the nominal :class:`DVSAParams` (the paper preset), so a plant that differs
+from it is a model mismatch (docs/metrics.md, "Cases and suites").
+
+The suites (sizes and run times in docs/metrics.md, "Suites"):
+
+- ``paper``: ``step-0`` ... ``step-3`` and ``paper-application`` (Figs. 7, 8), ideal.
+- ``paper-disturbance``: their ``-disturbance`` and ``-contact`` variants, ideal.
+- ``mismatch``: J_m, J_l, B_m, B_l each x0.7 and x1.3, one at a time, on ``step-0`` ...
+  ``step-3`` and ``paper-application``, ideal.
+- ``robustness``: +/-30 % randomized parameters (``"training"``) on the same five scenarios,
+  and the ``-disturbance`` and ``-contact`` variants, realistic.
+- ``benchmark``: the final table, realistic (:func:`benchmark`).
+
+Ideal cases are deterministic, so one seed says everything; with realistic non-idealities the
+seed draws the sensor noise (and, under ``"training"``, the plant parameters).
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable, Mapping, Sequence
+from dataclasses import dataclass, field, replace
+
+from dvsa_gym.params import DVSAParams, NonIdealities
+from dvsa_gym.scenarios import NUM_PAPER_LEVELS, Scenario
+
+NOMINAL = DVSAParams()
+"""The controller's model, and the plant of every case without a mismatch (paper preset)."""
+
+STEP_SCENARIOS = tuple(f"step-{level}" for level in range(NUM_PAPER_LEVELS))
+"""Fig. 7: a 1 Nm step at each stiffness level."""
+APPLICATION_SCENARIO = "paper-application"
+"""Fig. 8: steps, a ramp and a stiffness switch over 10 s."""
+
+MISMATCH_FIELDS = {
+    "J_m": "motor_inertia",
+    "J_l": "load_inertia",
+    "B_m": "motor_damping",
+    "B_l": "load_damping",
+}
+"""Paper symbol -> :class:`DVSAParams` field of the parameters the ``mismatch`` suite scales."""
+MISMATCH_FACTORS = (0.7, 1.3)
+"""Plant/nominal ratios of the ``mismatch`` suite: the +/-30 % of the paper's uncertainty set,
+the same bound the DRC design assumes (agents/drc.py, ``UncertaintySet.fraction``)."""
+
+RANDOMIZED_SEEDS = tuple(range(8))
+"""Seeds of the +/-30 % randomized-parameter cases: 8 plant draws per scenario."""
+NOISY_SEEDS = tuple(range(4))
+"""Seeds of the realistic (noisy) cases with the nominal plant: 4 noise realizations."""
+
+FAMILIES = ("step", "application", "disturbance", "contact", "mismatch", "randomized", "custom")
+"""Values of :attr:`EvalCase.family`, the rows of the per-family table."""
+
+
+@dataclass(frozen=True)
+class EvalCase:
+    """One scenario on one plant with one set of non-idealities, for ``seeds``.
+
+    Attributes:
+        name: unique within a run (the scenario name, plus the mismatch for mismatch cases).
+        scenario: a registered scenario name, a JSON path or a :class:`Scenario`.
+        family: what the case tests (one of :data:`FAMILIES`), the row of the summary table.
+        plant: the parameters the env simulates (the controller keeps :data:`NOMINAL`).
+        plant_label: short description of ``plant`` for tables (``"nominal"``, ``"J_m x1.3"``).
+        nonidealities: ``"ideal"``, ``"realistic"``, ``"training"`` or a :class:`NonIdealities`.
+        seeds: one episode per seed; episode i of a case resets its env row with ``seeds[i]``.
+    """
+
+    name: str
+    scenario: str | Scenario
+    family: str
+    plant: DVSAParams = field(default=NOMINAL)
+    plant_label: str = "nominal"
+    nonidealities: str | NonIdealities = "realistic"
+    seeds: tuple[int, ...] = (0,)
+
+    def __post_init__(self) -> None:
+        if self.family not in FAMILIES:
+            raise ValueError(
+                f"EvalCase.family must be one of {list(FAMILIES)}, got {self.family!r}"
+            )
+        seeds = tuple(int(s) for s in self.seeds)
+        if not seeds:
+            raise ValueError(f"EvalCase {self.name!r} needs at least one seed")
+        if len(set(seeds)) != len(seeds):
+            raise ValueError(f"EvalCase {self.name!r} has repeated seeds {list(seeds)}")
+        object.__setattr__(self, "seeds", seeds)
+
+    @property
+    def scenario_name(self) -> str:
+        """The scenario's name (for a JSON path: the ``name`` field inside the file)."""
+        return self.scenario.name if isinstance(self.scenario, Scenario) else str(self.scenario)
+
+    @property
+    def nonidealities_label(self) -> str:
+        """The preset's name, or ``"custom"`` for a :class:`NonIdealities` object."""
+        return self.nonidealities if isinstance(self.nonidealities, str) else "custom"
+
+    def replace(self, **changes: object) -> EvalCase:
+        """A copy with some fields changed (validated again)."""
+        return replace(self, **changes)
+
+
+def family_of(scenario_name: str) -> str:
+    """The family of a registered scenario's name; ``"custom"`` for anything else."""
+    if scenario_name.endswith("-disturbance"):
+        return "disturbance"
+    if scenario_name.endswith("-contact"):
+        return "contact"
+    if scenario_name in STEP_SCENARIOS:
+        return "step"
+    if scenario_name == APPLICATION_SCENARIO:
+        return "application"
+    return "custom"
+
+
+def _case(scenario: str, nonidealities: str, seeds: Sequence[int], family: str | None = None):
+    return EvalCase(
+        name=scenario,
+        scenario=scenario,
+        family=family or family_of(scenario),
+        nonidealities=nonidealities,
+        seeds=tuple(seeds),
+    )
+
+
+def _variants(suffix: str) -> tuple[str, ...]:
+    return tuple(f"{name}-{suffix}" for name in (*STEP_SCENARIOS, APPLICATION_SCENARIO))
+
+
+def paper() -> tuple[EvalCase, ...]:
+    """Figs. 7 and 8 as in the paper: nominal plant, ideal sensors and actuator."""
+    return tuple(_case(s, "ideal", (0,)) for s in (*STEP_SCENARIOS, APPLICATION_SCENARIO))
+
+
+def paper_disturbance() -> tuple[EvalCase, ...]:
+    """The ``-disturbance`` and ``-contact`` variants of Figs. 7 and 8, ideal otherwise."""
+    names = _variants("disturbance") + _variants("contact")
+    return tuple(_case(s, "ideal", (0,)) for s in names)
+
+
+def mismatch() -> tuple[EvalCase, ...]:
+    """One plant parameter off by a fixed factor at a time, at every level and in Fig. 8.
+
+    8 plants (J_m, J_l, B_m, B_l times 0.7 and 1.3) x 5 scenarios, ideal sensors, one seed.
+    """
+    cases = []
+    for symbol, field_name in MISMATCH_FIELDS.items():
+        for factor in MISMATCH_FACTORS:
+            plant = NOMINAL.replace(**{field_name: getattr(NOMINAL, field_name) * factor})
+            label = f"{symbol} x{factor:g}"
+            for scenario in (*STEP_SCENARIOS, APPLICATION_SCENARIO):
+                cases.append(
+                    EvalCase(
+                        name=f"{scenario} [{label}]",
+                        scenario=scenario,
+                        family="mismatch",
+                        plant=plant,
+                        plant_label=label,
+                        nonidealities="ideal",
+                        seeds=(0,),
+                    )
+                )
+    return tuple(cases)
+
+
+def _randomized(scenarios: Sequence[str], seeds: Sequence[int]) -> tuple[EvalCase, ...]:
+    return tuple(
+        EvalCase(
+            name=f"{s} [random +/-30 %]",
+            scenario=s,
+            family="randomized",
+            plant_label="random +/-30 %",
+            nonidealities="training",
+            seeds=tuple(seeds),
+        )
+        for s in scenarios
+    )
+
+
+def robustness() -> tuple[EvalCase, ...]:
+    """Realistic non-idealities: +/-30 % randomized parameters (``"training"``) at every level
+    and in Fig. 8, and the disturbance and contact variants with sensor noise."""
+    cases = list(_randomized((*STEP_SCENARIOS, APPLICATION_SCENARIO), RANDOMIZED_SEEDS))
+    cases += [_case(s, "realistic", NOISY_SEEDS) for s in _variants("disturbance")]
+    cases += [_case(s, "realistic", NOISY_SEEDS) for s in _variants("contact")]
+    return tuple(cases)
+
+
+def benchmark() -> tuple[EvalCase, ...]:
+    """The final table (docs/results.md), every case with realistic non-idealities.
+
+    Every step level, Fig. 8, the disturbance and contact variants of every step level, and
+    +/-30 % randomized parameters at every level; 4 noise seeds per nominal case and 8 plant
+    draws per randomized case. Fig. 8's 10 s variants (disturbance, contact, randomized) are
+    left to the ``robustness`` suite: each costs as much as ten step cases (100k control
+    periods at 10 kHz), and the step variants already test the same rejection at every level.
+    """
+    cases = [_case(s, "realistic", NOISY_SEEDS) for s in (*STEP_SCENARIOS, APPLICATION_SCENARIO)]
+    cases += [_case(f"{s}-disturbance", "realistic", NOISY_SEEDS) for s in STEP_SCENARIOS]
+    cases += [_case(f"{s}-contact", "realistic", NOISY_SEEDS) for s in STEP_SCENARIOS]
+    cases += _randomized(STEP_SCENARIOS, RANDOMIZED_SEEDS)
+    return tuple(cases)
+
+
+SUITES: Mapping[str, Callable[[], tuple[EvalCase, ...]]] = {
+    "paper": paper,
+    "paper-disturbance": paper_disturbance,
+    "mismatch": mismatch,
+    "robustness": robustness,
+    "benchmark": benchmark,
+}
+"""Suite name -> the function that builds its cases."""
+
+
+def suite_names() -> list[str]:
+    return list(SUITES)
+
+
+def suite(name: str) -> tuple[EvalCase, ...]:
+    """The cases of the named suite; raises ValueError listing the choices."""
+    try:
+        return SUITES[name]()
+    except KeyError:
+        raise ValueError(f"unknown suite {name!r}; choose one of {suite_names()}") from None
+
+
+__all__ = [
+    "APPLICATION_SCENARIO",
+    "EvalCase",
+    "FAMILIES",
+    "MISMATCH_FACTORS",
+    "MISMATCH_FIELDS",
+    "NOMINAL",
+    "STEP_SCENARIOS",
+    "SUITES",
+    "benchmark",
+    "family_of",
+    "suite",
+    "suite_names",
+]
