@@ -195,9 +195,8 @@ class Simulator:
         self.time[mask] = 0.0
         self._noise_left[mask] = 0
         self._noise_due = self._noisy
-        fraction = self.nonidealities.param_randomization
-        if fraction > 0.0:
-            self._randomize(rngs, np.flatnonzero(mask), fraction)
+        if self.nonidealities.randomizes:
+            self._randomize(rngs, np.flatnonzero(mask), self.nonidealities.param_randomization)
 
     def _randomize(
         self, rngs: Sequence[np.random.Generator], rows: np.ndarray, fraction: float
@@ -207,7 +206,8 @@ class Simulator:
             self._G = np.repeat(self._G, n, axis=0)
             self._K = np.repeat(self._K, n, axis=0)
             self._table_row = np.arange(n, dtype=np.intp)
-        drawn = [randomized(self.params, fraction, rngs[i]) for i in rows]
+        f_K = self.nonidealities.stiffness_fraction
+        drawn = [randomized(self.params, fraction, rngs[i], f_K) for i in rows]
         K = np.stack([dynamics.stage_stiffness(p) for p in drawn])
         A = np.empty((len(rows), 2, K.shape[1], 4, 4))
         B = np.empty((len(rows), 2, K.shape[1], 4, 3))
