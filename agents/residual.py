@@ -35,6 +35,7 @@ from gymnasium.utils import seeding
 from stable_baselines3.common.vec_env.base_vec_env import VecEnv
 
 from agents import CONTROLLER_NAMES, make_controller
+from agents.controller import SWITCH, UNLOAD
 from dvsa_gym.observation import ObservationLayout
 from dvsa_gym.params import DVSAParams
 from dvsa_gym.task import Task, TaskConfig
@@ -57,8 +58,8 @@ class ResidualConfig:
         scenario, nonidealities, control_period, random_duration: the task (TaskConfig).
     """
 
-    base: str = "drc-i"
-    residual_scale: float = 0.1
+    base: str = "gs"
+    residual_scale: float = 0.2
     decision_period: float = 1e-3
     scenario: str = "random"
     nonidealities: str = "training"
@@ -125,6 +126,9 @@ FEATURE_NAMES = (
     "switch progress",
     "base command u_base / tau_max",
     "previous residual action",
+    "base target - measured torque [Nm]",
+    "base phase: unloading (0/1)",
+    "base phase: switching (0/1)",
 )
 """The agent's observation (Eq. RL2), each entry clipped to [-10, 10]."""
 
@@ -135,8 +139,10 @@ def features(
     previous_action: np.ndarray,
     params: DVSAParams,
     layout: ObservationLayout,
+    base: Any = None,
 ) -> np.ndarray:
-    """Eq. (RL2): the agent's scaled observation (N, 18) from the env observation (N, 13)."""
+    """Eq. (RL2): the agent's scaled observation (N, 21) from the env observation (N, 13) and
+    the base controller's own state (its prefiltered torque target and supervisor phase)."""
     n = obs.shape[0]
     out = np.zeros((n, len(FEATURE_NAMES)), dtype=np.float32)
     ref = obs[:, layout.torque_ref]
@@ -156,6 +162,10 @@ def features(
     out[:, 15] = obs[:, layout.switch_progress]
     out[:, 16] = base_command / params.motor_torque_limit
     out[:, 17] = previous_action
+    if base is not None:
+        out[:, 18] = base.last_target - obs[:, layout.torque]
+        out[:, 19] = base.phase == UNLOAD
+        out[:, 20] = base.phase == SWITCH
     np.clip(out, -10.0, 10.0, out=out)
     return out
 
@@ -231,7 +241,9 @@ class ResidualEngine:
             self.base_command, self.base_level = self.base.act(self.obs)
 
     def agent_observation(self) -> np.ndarray:
-        return features(self.obs, self.base_command, self.previous_action, self.params, self.layout)
+        return features(
+            self.obs, self.base_command, self.previous_action, self.params, self.layout, self.base
+        )
 
     def step(
         self, action: np.ndarray
@@ -516,7 +528,7 @@ class ResidualPolicy:
             u_base, level = self.base.act(obs)
         decide = self._count % self.config.substeps == 0
         if decide.any():
-            agent_obs = features(obs, u_base, self._action, self.params, self.layout)
+            agent_obs = features(obs, u_base, self._action, self.params, self.layout, self.base)
             act, _ = self.model.predict(agent_obs, deterministic=deterministic)
             act = np.clip(np.asarray(act, dtype=np.float64).reshape(n), -1.0, 1.0)
             self._action = np.where(decide, act, self._action)
