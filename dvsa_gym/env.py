@@ -9,6 +9,7 @@ import gymnasium as gym
 import numpy as np
 from gymnasium import spaces
 
+from dvsa_gym import kernels
 from dvsa_gym.params import DVSAParams, NonIdealities
 from dvsa_gym.scenarios import Scenario
 from dvsa_gym.task import WORST_STEP_REWARD, Task, TaskConfig
@@ -47,15 +48,14 @@ def validate_action(action: Any, num_envs: int, num_levels: int) -> tuple[np.nda
             expected = (1,) if num_envs == 1 else (num_envs, 1)
             raise ValueError(f"action['motor'] must have shape {expected}, got {motor.shape}")
         motor = motor.reshape(num_envs)
-    finite = math.isfinite(motor[0]) if num_envs == 1 else np.isfinite(motor).all()
-    if not finite:
-        raise ValueError(f"action['motor'] must be finite, got {motor}")
     level = action["stiffness"]
     if num_envs == 1 and (type(level) is int or isinstance(level, np.integer)):
-        # the common single-env case: one integer level (what Discrete.sample() returns)
+        # the single env's common case: one integer level (what Discrete.sample() returns)
+        if not math.isfinite(motor[0]):
+            raise ValueError(f"action['motor'] must be finite, got {motor}")
         if not 0 <= level < num_levels:
             raise ValueError(f"action['stiffness'] must be in [0, {num_levels - 1}], got {level}")
-        return motor, np.full(1, level, dtype=np.intp)
+        return motor, np.array((level,), dtype=np.intp)
     level = np.asarray(level)
     if level.size != num_envs:
         raise ValueError(
@@ -65,9 +65,14 @@ def validate_action(action: Any, num_envs: int, num_levels: int) -> tuple[np.nda
     if level.dtype.kind not in "iu":
         if level.dtype.kind != "f" or not np.all(np.isfinite(level) & (level == np.round(level))):
             raise ValueError(f"action['stiffness'] must be an integer level, got {level}")
-    if np.any((level < 0) | (level >= num_levels)):
+    motor = np.ascontiguousarray(motor)
+    level = np.ascontiguousarray(level, dtype=np.intp)
+    non_finite, out_of_range = kernels.count_invalid_actions(motor, level, num_levels)
+    if non_finite:
+        raise ValueError(f"action['motor'] must be finite, got {motor}")
+    if out_of_range:
         raise ValueError(f"action['stiffness'] must be in [0, {num_levels - 1}], got {level}")
-    return motor, level.astype(np.intp, copy=False)
+    return motor, level
 
 
 class DVSATorqueEnv(gym.Env):
@@ -159,6 +164,7 @@ class DVSATorqueEnv(gym.Env):
         self.task = Task(self.config, num_envs=1)
         self.params: DVSAParams = self.task.params
         self._num_levels = self.params.num_levels
+        self._observation_size = self.task.layout.size
         self.action_space = action_space(self.params.num_levels)
         self.observation_space = observation_space(self.task)
         if render_mode is not None and render_mode not in self.metadata["render_modes"]:
@@ -198,13 +204,13 @@ class DVSATorqueEnv(gym.Env):
 
     def _observe(self) -> np.ndarray:
         """A fresh (size,) float32 observation, written by the compiled kernel directly."""
-        out = np.empty((1, self.task.layout.size), dtype=np.float32)
+        out = np.empty((1, self._observation_size), dtype=np.float32)
         return self.task.observation(self._rngs, out)[0]
 
     def _info(self) -> dict[str, Any]:
         """``Task.info()`` of the one row, as Python scalars."""
         truth = self.task.truth()[:, 0].tolist()
-        time_s, torque, torque_ref, motor_torque, deflection, stiffness = truth
+        torque, deflection, stiffness, time_s, torque_ref, motor_torque = truth
         sim = self.task.sim
         return {
             "time_s": time_s,

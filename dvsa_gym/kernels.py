@@ -50,6 +50,8 @@ from numba.extending import register_jitable
 
 TH_M, W_M, TH_L, W_L = 0, 1, 2, 3
 """State components x = [th_m, w_m, th_l, w_l] (same order as :mod:`dvsa_gym.dynamics`)."""
+PLACE_TILE = 32
+"""Rows per tile in :func:`place_noise` (32 blocks of 256 x 3 doubles = 192 KiB)."""
 SWITCH_DONE_TOLERANCE = 1e-12
 """[s] a switch ends when its elapsed time reaches switch_duration within this rounding slack."""
 
@@ -88,12 +90,18 @@ def saturate(command, omega_m, torque_limit, no_load_speed):
 
 @register_jitable
 def coulomb_friction(omega_m, friction, smoothing_speed):
-    """Eq. (M9): motor-side Coulomb friction F_c tanh(w_m / w_s) [Nm] (opposes the motion)."""
-    return friction * math.tanh(omega_m * (1.0 / smoothing_speed))
+    """Eq. (M9): motor-side Coulomb friction F_c tanh(w_m / w_s) [Nm] (opposes the motion).
+
+    tanh(x) is evaluated as 1 - 2 / (exp(2x) + 1), the same function in exact arithmetic: in
+    floating point it is within 5e-16 of libm's tanh (absolute; 3e-18 Nm of friction), exactly
+    0 at rest and +-1 beyond |x| = 19, and half as costly as libm's tanh in the step kernel.
+    """
+    x = omega_m * (1.0 / smoothing_speed)
+    return friction * (1.0 - 2.0 / (math.exp(2.0 * x) + 1.0))
 
 
 # ---------------------------------------------------------------------------- joint batches
-@njit(cache=True)
+@njit(cache=True, error_model="numpy")
 def advance_joints(
     motor_command,
     level_request,
@@ -101,6 +109,7 @@ def advance_joints(
     load_disturbance,
     contact_request,
     set_contact,
+    schedule_row,
     joints,
     tables,
     constants,
@@ -124,8 +133,10 @@ def advance_joints(
         motor_command: commanded motor torque u [Nm], (N,).
         level_request: requested stiffness levels, (N,) ints; all are checked to lie in
             [0, num_levels) before any row moves (ValueError otherwise).
-        motor_disturbance, load_disturbance: d_m, d_l [Nm], (N,), held over the period.
-        contact_request: (N,) contact state to apply if ``set_contact``.
+        motor_disturbance, load_disturbance: d_m, d_l [Nm], held over the period, and
+        contact_request: contact state to apply if ``set_contact``; (K, N) schedules of which
+            row ``schedule_row`` is this period (the task hands over its scenario windows,
+            the simulator a single row).
         joints, tables, constants: the simulator's tuples (module docstring).
     """
     (
@@ -166,9 +177,10 @@ def advance_joints(
 
     for i in range(motor_command.shape[0]):
         if set_contact:
-            if contact_request[i] and not contact[i]:
+            touching = contact_request[schedule_row, i]
+            if touching and not contact[i]:
                 contact_angle[i] = state[i, TH_L]
-            contact[i] = contact_request[i]
+            contact[i] = touching
 
         # Switch mechanism (D5), on z_1 = th_m / N - th_l at the start of the period (Eq. M3).
         deflection = state[i, TH_M] / gear_ratio - state[i, TH_L]
@@ -188,8 +200,8 @@ def advance_joints(
 
         table = table_row[i]
         in_contact = 1 if contact[i] else 0
-        d_m = motor_disturbance[i]
-        d_l = load_disturbance[i]
+        d_m = motor_disturbance[schedule_row, i]
+        d_l = load_disturbance[schedule_row, i]
         angle = contact_angle[i]
         applied = command
         for _ in range(substeps):
@@ -223,10 +235,11 @@ def advance_joints(
         time[i] += control_period
 
 
-@njit(cache=True)
-def measure_joints(out, joints, noise, tables, constants):
-    """Eq. (M10), the sensors of every joint, into ``out`` (5, N): measured torque [Nm],
-    deflection z_1 [rad], deflection rate z_2 = w_m / N - w_l [rad/s], w_m and w_l [rad/s].
+@njit(cache=True, error_model="numpy")
+def measure_joints(out, columns, joints, noise, tables, constants):
+    """Eq. (M10), the sensors of every joint, into the ``columns`` of ``out`` (N, C): measured
+    torque [Nm], deflection z_1 [rad], deflection rate z_2 = w_m / N - w_l [rad/s], w_m and
+    w_l [rad/s], in that order.
 
     White noise (the row's next pre-drawn standard normal times the standard deviation) on z_1,
     w_m and w_l; z_1 quantized to the encoder resolution; torque = nominal K of the current stage
@@ -240,8 +253,15 @@ def measure_joints(out, joints, noise, tables, constants):
     num_levels, num_stages = constants[3], constants[4]
     deflection_noise_std, velocity_noise_std, resolution = constants[14:17]
     noisy = deflection_noise_std > 0.0 or velocity_noise_std > 0.0
+    torque_col, deflection_col, rate_col, motor_col, load_col = (
+        columns[0],
+        columns[1],
+        columns[2],
+        columns[3],
+        columns[4],
+    )
     exhausted = 0
-    for i in range(out.shape[1]):
+    for i in range(out.shape[0]):
         deflection = state[i, TH_M] / gear_ratio - state[i, TH_L]
         omega_m = state[i, W_M]
         omega_l = state[i, W_L]
@@ -256,29 +276,32 @@ def measure_joints(out, joints, noise, tables, constants):
         stage = current_stage(
             level[i], target[i], switch_elapsed[i], switch_duration, num_levels, num_stages
         )
-        out[0, i] = nominal_stiffness[stage] * deflection
-        out[1, i] = deflection
-        out[2, i] = omega_m / gear_ratio - omega_l
-        out[3, i] = omega_m
-        out[4, i] = omega_l
+        out[i, torque_col] = nominal_stiffness[stage] * deflection
+        out[i, deflection_col] = deflection
+        out[i, rate_col] = omega_m / gear_ratio - omega_l
+        out[i, motor_col] = omega_m
+        out[i, load_col] = omega_l
     return exhausted
 
 
-@njit(cache=True)
+@njit(cache=True, error_model="numpy")
 def place_noise(noise_ring, blocks, rows, slot):
     """Put fresh noise blocks (R, B, 3), drawn for ``rows`` at the reading in ring slot ``slot``,
     into ``noise_ring`` (B, N, 3): the block's entries are used last first, so entry B - 1 - j
-    serves the j-th reading from now, which reads slot (slot + j) mod B."""
+    serves the j-th reading from now, which reads slot (slot + j) mod B. (Rows are copied in
+    tiles of PLACE_TILE so that both sides of this transpose stay in cache.)"""
     size = noise_ring.shape[0]
-    for r in range(rows.shape[0]):
-        i = rows[r]
+    for first in range(0, rows.shape[0], PLACE_TILE):
+        last = min(first + PLACE_TILE, rows.shape[0])
         for j in range(size):
             position = (slot + j) % size
-            for c in range(3):
-                noise_ring[position, i, c] = blocks[r, size - 1 - j, c]
+            for r in range(first, last):
+                i = rows[r]
+                for c in range(3):
+                    noise_ring[position, i, c] = blocks[r, size - 1 - j, c]
 
 
-@njit(cache=True)
+@njit(cache=True, error_model="numpy")
 def true_torques(out, joints, tables, constants):
     """The truth of every joint into ``out`` (3, N): torque tau = K z_1 [Nm] (Eq. M3),
     deflection z_1 = th_m / N - th_l [rad] and the true K of its current stage [Nm/rad]."""
@@ -297,7 +320,7 @@ def true_torques(out, joints, tables, constants):
         out[2, i] = stiffness
 
 
-@njit(cache=True)
+@njit(cache=True, error_model="numpy")
 def current_stages(joints, constants):
     """(N,) stage-table row of every joint now (see :func:`current_stage`)."""
     level, target, switch_elapsed = joints[1], joints[2], joints[3]
@@ -311,14 +334,26 @@ def current_stages(joints, constants):
 
 
 # ------------------------------------------------------------------------------ task batches
-@njit(cache=True)
+@njit(cache=True, error_model="numpy")
+def count_invalid_actions(motor_action, level_request, num_levels):
+    """(non-finite motor actions, levels outside [0, num_levels)) of a batch, for the env's
+    action check: one pass over both (N,) arrays."""
+    non_finite = 0
+    out_of_range = 0
+    for i in range(motor_action.shape[0]):
+        non_finite += not math.isfinite(motor_action[i])
+        out_of_range += level_request[i] < 0 or level_request[i] >= num_levels
+    return non_finite, out_of_range
+
+
+@njit(cache=True, error_model="numpy")
 def step_episodes(
     motor_action,
     level_request,
+    column,
     episodes,
     windows,
     has_contact_events,
-    lookahead,
     deflection_limit,
     reward_weights,
     reward,
@@ -330,9 +365,9 @@ def step_episodes(
 ):
     """:meth:`Task.step` for every row; writes ``reward``, ``terminated`` and ``truncated`` (N,).
 
-    Per row: u = clip(a, -1, 1) tau_max (Eq. A1); the scenario's disturbances and contact of
-    this step are looked up in the row's window; :func:`advance_joints`; then, at the end of the
-    period, the scenario's next level request is looked up, and
+    u = clip(a, -1, 1) tau_max (Eq. A1); :func:`advance_joints` with the scenario's disturbances
+    and contact of this step (window column ``column``); then, at the end of the period (column
+    ``column + 1``), the scenario's next level request is looked up, and per row
 
     r = -min(|tau - tau_ref| / tau_s, 1) - c_u (u / tau_max)^2 - c_b [refused]   (Eq. R1)
 
@@ -343,50 +378,46 @@ def step_episodes(
     Args:
         motor_action: normalized motor commands a, (N,).
         level_request: stiffness levels sent to the mechanism, (N,).
+        column: the window column of this step, the same for every row.
         episodes: (step_count, max_steps, window_start, requested_level), (N,) each.
         windows: (reference, motor_disturbance, load_disturbance, level, contact), (W, N) each:
             the scenario sampled on the control grid; column c of row i is its step
             ``window_start[i] + c``.
         has_contact_events: apply the window's contact state (else contact stays as it is).
-        lookahead: 1 + the largest preview offset [steps]: how far past the current step the
-            next step and the observation after it read.
         deflection_limit: |z_1| [rad] beyond which the episode terminates.
         reward_weights: (tau_s, c_u, c_b, worst_step_reward) of Eqs. (R1), (R2).
         joints, tables, constants: the simulator's tuples (module docstring).
-
-    Returns:
-        How many rows must have their window refilled before the next step.
     """
-    step_count, max_steps, window_start, requested_level = episodes
+    step_count, max_steps, _, requested_level = episodes
     reference, motor_disturbance, load_disturbance, level_window, contact_window = windows
     torque_error_scale, effort_weight, refusal_weight, worst_step_reward = reward_weights
     state, motor_torque, switch_blocked = joints[0], joints[7], joints[8]
     torque_limit = constants[7]
     n = motor_action.shape[0]
     command = np.empty(n)
-    d_m = np.empty(n)
-    d_l = np.empty(n)
-    contact = np.empty(n, dtype=np.bool_)
     for i in range(n):
-        offset = step_count[i] - window_start[i]
         command[i] = min(max(motor_action[i], -1.0), 1.0) * torque_limit
-        d_m[i] = motor_disturbance[offset, i]
-        d_l[i] = load_disturbance[offset, i]
-        contact[i] = contact_window[offset, i]
 
     advance_joints(
-        command, level_request, d_m, d_l, contact, has_contact_events, joints, tables, constants
+        command,
+        level_request,
+        motor_disturbance,
+        load_disturbance,
+        contact_window,
+        has_contact_events,
+        column,
+        joints,
+        tables,
+        constants,
     )
 
     truth = np.empty((3, n))
     true_torques(truth, joints, tables, constants)
-    window_size = reference.shape[0]
-    stale = 0
+    after = column + 1
     for i in range(n):
         step_count[i] += 1
-        offset = step_count[i] - window_start[i]
-        requested_level[i] = level_window[offset, i]
-        error = abs(truth[0, i] - reference[offset, i])
+        requested_level[i] = level_window[after, i]
+        error = abs(truth[0, i] - reference[after, i])
         tracking = min(error * (1.0 / torque_error_scale), 1.0)
         effort = effort_weight * (motor_torque[i] * (1.0 / torque_limit)) ** 2
         r = -tracking - effort
@@ -405,15 +436,13 @@ def step_episodes(
             left = max(max_steps[i] - step_count[i], 0)
             r = r + worst_step_reward * left
         reward[i] = r
-        if offset + lookahead >= window_size:
-            stale += 1
-    return stale
 
 
-@njit(cache=True)
+@njit(cache=True, error_model="numpy")
 def observe_episodes(
     obs,
-    episodes,
+    column,
+    requested_level,
     reference,
     reference_offsets,
     reference_columns,
@@ -425,46 +454,39 @@ def observe_episodes(
 ):
     """:meth:`Task.observation` for every row into ``obs`` (N, size), float32 or float64.
 
-    Writes the torque reference now and at the preview offsets [steps] into
-    ``reference_columns``, and the readings of :func:`measure_joints` (Eq. M10), the current and
-    the requested level and the switch progress into ``entry_columns`` = (torque, deflection,
-    deflection rate, w_m, w_l, level, requested level, switch progress), the column indices of
-    :class:`dvsa_gym.observation.ObservationLayout`. Returns how many rows used up their noise
-    block.
+    Writes the torque reference now (window column ``column``) and at the preview offsets
+    [steps] into ``reference_columns``, and the readings of :func:`measure_joints` (Eq. M10), the
+    current and the requested level and the switch progress into ``entry_columns`` = (torque,
+    deflection, deflection rate, w_m, w_l, level, requested level, switch progress), the column
+    indices of :class:`dvsa_gym.observation.ObservationLayout`. Returns how many rows used up
+    their noise block.
     """
-    step_count, _, window_start, requested_level = episodes
     level, target, switch_elapsed = joints[1], joints[2], joints[3]
     switch_duration = constants[2]
-    n = obs.shape[0]
-    readings = np.empty((5, n))
-    exhausted = measure_joints(readings, joints, noise, tables, constants)
-    for i in range(n):
-        offset = step_count[i] - window_start[i]
-        for j in range(reference_offsets.shape[0]):
-            obs[i, reference_columns[j]] = reference[offset + reference_offsets[j], i]
-        for j in range(5):
-            obs[i, entry_columns[j]] = readings[j, i]
-        obs[i, entry_columns[5]] = level[i]
-        obs[i, entry_columns[6]] = requested_level[i]
+    exhausted = measure_joints(obs, entry_columns[:5], joints, noise, tables, constants)
+    level_col, requested_col, progress_col = entry_columns[5], entry_columns[6], entry_columns[7]
+    for j in range(reference_offsets.shape[0]):
+        source = reference[column + reference_offsets[j]]
+        target_col = reference_columns[j]
+        for i in range(obs.shape[0]):
+            obs[i, target_col] = source[i]
+    for i in range(obs.shape[0]):
+        obs[i, level_col] = level[i]
+        obs[i, requested_col] = requested_level[i]
         switching = level[i] != target[i]
-        obs[i, entry_columns[7]] = switch_elapsed[i] / switch_duration if switching else 0.0
+        obs[i, progress_col] = switch_elapsed[i] / switch_duration if switching else 0.0
     return exhausted
 
 
-@njit(cache=True)
-def episode_truth(out, episodes, reference, joints, tables, constants):
-    """The physical truth of every row into ``out`` (6, N): time [s], true torque K z_1 [Nm]
-    (Eq. M3), torque reference now [Nm], applied motor torque [Nm], true deflection [rad] and
-    true stiffness of the current stage [Nm/rad]."""
-    step_count, _, window_start, _ = episodes
+@njit(cache=True, error_model="numpy")
+def episode_truth(out, column, reference, joints, tables, constants):
+    """The physical truth of every row into ``out`` (6, N), rows in ``task.TRUTH_KEYS`` order:
+    true torque K z_1 [Nm], true deflection [rad], true stiffness of the current stage [Nm/rad]
+    (:func:`true_torques`), time [s], torque reference now (window column ``column``) [Nm] and
+    the applied motor torque [Nm]."""
     motor_torque, time = joints[7], joints[9]
-    n = out.shape[1]
-    truth = np.empty((3, n))
-    true_torques(truth, joints, tables, constants)
-    for i in range(n):
-        out[0, i] = time[i]
-        out[1, i] = truth[0, i]
-        out[2, i] = reference[step_count[i] - window_start[i], i]
-        out[3, i] = motor_torque[i]
-        out[4, i] = truth[1, i]
-        out[5, i] = truth[2, i]
+    true_torques(out[:3], joints, tables, constants)
+    for i in range(out.shape[1]):
+        out[3, i] = time[i]
+        out[4, i] = reference[column, i]
+        out[5, i] = motor_torque[i]

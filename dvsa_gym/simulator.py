@@ -287,14 +287,16 @@ class Simulator:
         """
         n = self.num_envs
         level_request = per_row(level_request, n, np.intp)
+        contact_request = self.contact if contact is None else per_row(contact, n, np.bool_)
         try:
             kernels.advance_joints(
                 per_row(motor_command, n, np.float64),
                 level_request,
-                per_row(motor_disturbance, n, np.float64),
-                per_row(load_disturbance, n, np.float64),
-                self.contact if contact is None else per_row(contact, n, np.bool_),
+                per_row(motor_disturbance, n, np.float64).reshape(1, n),
+                per_row(load_disturbance, n, np.float64).reshape(1, n),
+                contact_request.reshape(1, n),
                 contact is not None,
+                0,
                 self._joints(),
                 self._tables(),
                 self._constants,
@@ -329,11 +331,17 @@ class Simulator:
         """Read the sensors (Eq. M10, :func:`dvsa_gym.kernels.measure_joints`); row i draws its
         noise from ``rngs[i]``."""
         self._refill_noise(rngs)
-        out = np.empty((5, self.num_envs))
+        out = np.empty((self.num_envs, 5))
         exhausted = kernels.measure_joints(
-            out, self._joints(), self._noise(), self._tables(), self._constants
+            out,
+            _MEASUREMENT_COLUMNS,
+            self._joints(),
+            self._noise(),
+            self._tables(),
+            self._constants,
         )
         self._count_reading(exhausted)
+        out = out.T.copy()  # one contiguous (N,) array per reading
         return Measurement(
             torque=out[0],
             deflection=out[1],
@@ -341,6 +349,10 @@ class Simulator:
             motor_velocity=out[3],
             load_velocity=out[4],
         )
+
+
+_MEASUREMENT_COLUMNS = np.arange(5)
+"""Columns of :meth:`Simulator.measure`'s (N, 5) buffer, in :class:`Measurement`'s order."""
 
 
 def per_row(value: np.ndarray | float, n: int, dtype: type) -> np.ndarray:

@@ -34,7 +34,7 @@ REFUSAL_WEIGHT = 0.1
 """c_b [-]: penalty for a stiffness request refused under load."""
 WORST_STEP_REWARD = -(1.0 + EFFORT_WEIGHT + REFUSAL_WEIGHT)
 """Lower bound of the per-step reward (Eq. R1)."""
-TRUTH_KEYS = ("time_s", "torque", "torque_ref", "motor_torque", "deflection", "stiffness")
+TRUTH_KEYS = ("torque", "deflection", "stiffness", "time_s", "torque_ref", "motor_torque")
 """The float entries of ``info``, in the row order of :meth:`Task.truth`."""
 WINDOW_STEPS = 1024
 """Control steps of scenario sampled per window refill (plus the preview horizon)."""
@@ -230,14 +230,15 @@ class Task:
         terminated = np.empty(n, dtype=bool)
         truncated = np.empty(n, dtype=bool)
         sim = self.sim
+        column = self._column()
         try:
-            stale = kernels.step_episodes(
+            kernels.step_episodes(
                 per_row(motor_action, n, np.float64),
                 level_request,
+                column,
                 self._episodes(),
                 self._windows,
                 self._has_contact_events,
-                self._lookahead,
                 self._deflection_limit,
                 self._reward_weights,
                 reward,
@@ -251,8 +252,8 @@ class Task:
             raise ValueError(
                 f"level_request must be in [0, {self.params.num_levels - 1}], got {level_request}"
             ) from None
-        if stale:
-            self._refill_windows()
+        if column + 1 + self._lookahead >= self._window_size:
+            self._refill_windows()  # the next step would read past the end of the window
         return reward, terminated, truncated
 
     # ------------------------------------------------------------------ outputs
@@ -273,7 +274,8 @@ class Task:
         sim._refill_noise(rngs)
         exhausted = kernels.observe_episodes(
             out,
-            self._episodes(),
+            self._column(),
+            self.requested_level,
             self._window,
             self._preview_offsets,
             self._reference_columns,
@@ -287,19 +289,19 @@ class Task:
         return out
 
     def truth(self) -> np.ndarray:
-        """(6, N) physical truth in SI units, rows in :data:`TRUTH_KEYS` order: time [s], true
-        torque [Nm], torque reference [Nm], applied motor torque [Nm], deflection [rad] and
-        true stiffness [Nm/rad]; computed afresh on each call."""
+        """(6, N) physical truth in SI units, rows in :data:`TRUTH_KEYS` order: true torque
+        [Nm], deflection [rad], true stiffness [Nm/rad], time [s], torque reference [Nm] and
+        applied motor torque [Nm]; computed afresh on each call."""
         out = np.empty((len(TRUTH_KEYS), self.num_envs))
         sim = self.sim
         kernels.episode_truth(
-            out, self._episodes(), self._window, sim._joints(), sim._tables(), sim._constants
+            out, self._column(), self._window, sim._joints(), sim._tables(), sim._constants
         )
         return out
 
     def info(self) -> dict[str, np.ndarray]:
         """Physical truth in SI units, arrays of shape (N,) (keys documented in docs/env.md)."""
-        time_s, torque, torque_ref, motor_torque, deflection, stiffness = self.truth()
+        torque, deflection, stiffness, time_s, torque_ref, motor_torque = self.truth()
         return {
             "time_s": time_s,
             "torque": torque,

@@ -73,6 +73,7 @@ class DVSATorqueVectorEnv(VectorEnv):
         self.observation_space = batch_space(self.single_observation_space, num_envs)
         self._rngs = [seeding.np_random()[0] for _ in range(num_envs)]
         self._needs_reset = np.zeros(num_envs, dtype=bool)
+        self._observation_size = self.task.layout.size
 
     def reset(
         self, *, seed: int | list[int] | None = None, options: dict[str, Any] | None = None
@@ -113,5 +114,5 @@ class DVSATorqueVectorEnv(VectorEnv):
 
     def _observe(self) -> np.ndarray:
         """A fresh (N, size) float32 observation, written by the compiled kernel directly."""
-        out = np.empty((self.num_envs, self.task.layout.size), dtype=np.float32)
+        out = np.empty((self.num_envs, self._observation_size), dtype=np.float32)
         return self.task.observation(self._rngs, out)
