@@ -160,6 +160,7 @@ class Task:
         n = self.num_envs
         mask = np.ones(n, dtype=bool) if mask is None else np.asarray(mask, dtype=bool)
         rows = np.flatnonzero(mask)
+        column = self._column()  # before the step counts of ``rows`` go back to 0
         if self._fixed_scenario is None:
             new = [
                 random_scenario(rngs[i], self.params.num_levels, self.config.random_duration)
@@ -179,7 +180,6 @@ class Task:
             self._window_start[:] = 0
             self._fill_window(rows, 0)
         else:  # the new episodes start at the current column of the shared grid
-            column = self._column()
             self._window_start[rows] = -column
             self._fill_window(rows, column)
         self.requested_level[rows] = initial_level[rows]

@@ -7,7 +7,7 @@ import numpy as np
 import pytest
 from scipy.integrate import solve_ivp
 
-from dvsa_gym import dynamics
+from dvsa_gym import dynamics, kernels
 from dvsa_gym.params import DEG, DVSAParams, NonIdealities, preset
 from dvsa_gym.simulator import Simulator
 
@@ -157,3 +157,17 @@ def test_non_physical_parameter_is_rejected_with_its_name(field, value):
 def test_unknown_preset_lists_choices():
     with pytest.raises(ValueError, match="paper"):
         preset("nope")
+
+
+@pytest.mark.parametrize("level", LEVELS)
+@pytest.mark.parametrize("target", LEVELS)
+def test_switch_stage_index_points_at_the_stage_midpoint_stiffness(level, target):
+    """During a switch a -> b, stage j of S uses K_a + (j + 1/2)/S (K_b - K_a) (decision D5);
+    kernels.stage_index finds it in dynamics.stage_stiffness' table."""
+    K = PAPER.level_stiffness
+    S = PAPER.switch_stages
+    table = dynamics.stage_stiffness(PAPER)
+    for j in range(S):
+        index = kernels.stage_index(level, target, j, PAPER.num_levels, S)
+        expected = K[level] + (j + 0.5) / S * (K[target] - K[level])
+        assert table[index] == pytest.approx(expected, rel=1e-12)

@@ -12,6 +12,7 @@ from stable_baselines3.common.env_checker import check_env as sb3_check_env
 import dvsa_gym  # noqa: F401
 from dvsa_gym.env import DVSATorqueEnv
 from dvsa_gym.params import DVSAParams
+from dvsa_gym.task import Task, TaskConfig
 from dvsa_gym.wrappers import FlattenHybridAction, FollowScenarioStiffness
 
 INFO_KEYS = {
@@ -202,3 +203,97 @@ def test_rgb_render_draws_an_image():
     frame = env.render()
     assert frame.ndim == 3 and frame.shape[2] == 3 and frame.dtype == np.uint8
     assert frame.std() > 0
+
+
+def test_vector_env_rows_equal_single_envs_in_a_larger_batch():
+    """Rows anywhere in a batch of 37 (compiled loops may treat blocks of rows differently)
+    equal single envs seeded alike, bit for bit."""
+    n, rows, steps = 37, (0, 18, 36), 300
+    vec = gym.make_vec("DVSA-Torque-v0", num_envs=n)
+    singles = {i: gym.make("DVSA-Torque-v0") for i in rows}
+    obs_v, _ = vec.reset(seed=100)
+    for i, env in singles.items():
+        np.testing.assert_array_equal(obs_v[i], env.reset(seed=100 + i)[0])
+    rng = np.random.default_rng(1)
+    for _ in range(steps):
+        motor = rng.uniform(-1, 1, size=(n, 1)).astype(np.float32)
+        level = rng.integers(0, 4, size=n)
+        obs_v, rew_v, *_ = vec.step({"motor": motor, "stiffness": level})
+        for i, env in singles.items():
+            o, r, *_ = env.step({"motor": motor[i], "stiffness": int(level[i])})
+            np.testing.assert_array_equal(obs_v[i], o)
+            assert rew_v[i] == r
+
+
+def test_rows_reset_at_different_times_equal_single_envs_across_window_refills():
+    """A row reset mid-episode starts its new episode in the middle of the shared scenario
+    window; over 2600 steps (two window refills) every row still equals a single env."""
+    config = TaskConfig(random_duration=1.0)
+    n, steps, reset_at = 3, 2600, {700: 1, 1500: 0, 1900: 2}
+    batch = Task(config, n)
+    batch_rngs = [np.random.default_rng(50 + i) for i in range(n)]
+    batch.reset(batch_rngs)
+    singles = [Task(config, 1) for _ in range(n)]
+    single_rngs = [[np.random.default_rng(50 + i)] for i in range(n)]
+    for task, rngs in zip(singles, single_rngs, strict=True):
+        task.reset(rngs)
+    rng = np.random.default_rng(2)
+    for k in range(steps):
+        if k in reset_at:
+            row = reset_at[k]
+            batch.reset(batch_rngs, mask=np.arange(n) == row)
+            singles[row].reset(single_rngs[row])
+        motor = rng.uniform(-0.2, 0.2, size=n)
+        level = batch.requested_level.copy()
+        reward, _, _ = batch.step(motor, level)
+        obs = batch.observation(batch_rngs)
+        for i in range(n):
+            r, _, _ = singles[i].step(motor[i : i + 1], level[i : i + 1])
+            np.testing.assert_array_equal(obs[i], singles[i].observation(single_rngs[i])[0])
+            assert reward[i] == r[0]
+
+
+def test_observations_are_fresh_float32_arrays():
+    env = gym.make("DVSA-Torque-v0")
+    first, _ = env.reset(seed=0)
+    kept = first.copy()
+    second, *_ = env.step({"motor": np.array([0.5], np.float32), "stiffness": 0})
+    assert first.dtype == second.dtype == np.float32 and second.shape == (13,)
+    np.testing.assert_array_equal(first, kept)
+    vec = gym.make_vec("DVSA-Torque-v0", num_envs=4)
+    first, _ = vec.reset(seed=0)
+    kept = first.copy()
+    second, *_ = vec.step(vec.action_space.sample())
+    assert second.dtype == np.float32 and second.shape == (4, 13)
+    np.testing.assert_array_equal(first, kept)
+
+
+def test_info_holds_python_scalars_for_the_single_env_and_arrays_for_the_vector_env():
+    env = gym.make("DVSA-Torque-v0")
+    env.reset(seed=0)
+    *_, info = env.step(env.action_space.sample())
+    assert set(info) == INFO_KEYS
+    assert type(info["stiffness_level"]) is int and type(info["switch_blocked"]) is bool
+    assert all(type(info[k]) is float for k in INFO_KEYS - {"stiffness_level", "switch_blocked"})
+    vec = gym.make_vec("DVSA-Torque-v0", num_envs=3)
+    vec.reset(seed=0)
+    *_, info = vec.step(vec.action_space.sample())
+    assert INFO_KEYS <= set(info)
+    assert all(np.asarray(info[k]).shape == (3,) for k in INFO_KEYS)
+    assert info["stiffness_level"].dtype.kind == "i" and info["switch_blocked"].dtype == bool
+
+
+@pytest.mark.parametrize(
+    "action, match",
+    [
+        ({"motor": np.array([[0.0], [np.nan], [0.0]]), "stiffness": np.zeros(3, int)}, "finite"),
+        ({"motor": np.zeros((3, 1)), "stiffness": np.array([0, 4, 1])}, r"\[0, 3\]"),
+        ({"motor": np.zeros((3, 1)), "stiffness": np.array([0.0, 1.5, 1.0])}, "integer"),
+        ({"motor": np.zeros((2, 1)), "stiffness": np.zeros(3, int)}, "shape"),
+    ],
+)
+def test_bad_vector_action_raises_naming_the_problem(action, match):
+    vec = gym.make_vec("DVSA-Torque-v0", num_envs=3)
+    vec.reset(seed=0)
+    with pytest.raises(ValueError, match=match):
+        vec.step(action)

@@ -5,6 +5,7 @@ import dataclasses
 import numpy as np
 import pytest
 
+from dvsa_gym import dynamics
 from dvsa_gym.params import NonIdealities, preset
 from dvsa_gym.simulator import Simulator
 
@@ -98,3 +99,71 @@ def test_parameter_randomization_is_seeded_and_bounded():
         assert pa == pb
         assert 0.7 <= pa.motor_inertia / PAPER.motor_inertia <= 1.3
     assert a.true_params[0] != a.true_params[1]
+
+
+def test_out_of_range_level_request_raises_before_any_joint_moves():
+    sim, _ = make_sim(n=3)
+    sim.state[:, 0] = 1e-4
+    before = sim.state.copy()
+    with pytest.raises(ValueError, match=r"\[0, 3\]"):
+        sim.step(np.zeros(3), np.array([0, 4, 1]))
+    np.testing.assert_array_equal(sim.state, before)
+    assert np.all(sim.time == 0.0)
+
+
+@pytest.mark.parametrize("omega_m", [0.0, 0.05, -0.3, 2.0, -40.0])
+def test_coulomb_friction_opposes_motion_as_smoothed_sign(omega_m):
+    """Eq. (M9): one ZOH step with u_ms = -F_c tanh(w_m / w_s), against NumPy's tanh and the
+    discretized matrices of dynamics.discretize (Eq. M4)."""
+    ni = dataclasses.replace(NonIdealities.ideal(), coulomb_friction=0.005)
+    sim, _ = make_sim(ni, level=2)
+    x0 = np.array([0.02, omega_m, 0.001, -0.1])
+    sim.state[0] = x0
+    sim.step(np.zeros(1), np.array([2]))
+    model = dynamics.discretize(PAPER, DT)
+    friction = -ni.coulomb_friction * np.tanh(omega_m / ni.friction_smoothing_speed)
+    expected = model.A_d[0, 2] @ x0 + model.B_d[0, 2] @ np.array([friction, 0.0, 0.0])
+    np.testing.assert_allclose(sim.state[0], expected, rtol=1e-12, atol=1e-15)
+
+
+def test_sensor_noise_comes_from_each_rows_generator_in_blocks_of_256():
+    """Row i reads its noise from rngs[i] in (256, 3) blocks of standard normals, last entry
+    first, and draws a fresh block when one is used up and at its next reading after a reset
+    (here row 1 is reset after 100 readings, so its blocks are out of phase with row 0's)."""
+    sigma_z, sigma_w = 2e-6, 1e-3
+    ni = dataclasses.replace(
+        NonIdealities.ideal(), deflection_noise_std=sigma_z, velocity_noise_std=sigma_w
+    )
+    sim, rngs = make_sim(ni, n=2)
+    reference = [np.random.default_rng(i) for i in range(2)]
+    expected = [[], []]
+
+    def draw(row):  # one block, in the order its entries are used
+        expected[row].extend(reference[row].standard_normal((256, 3))[::-1])
+
+    draw(0)
+    draw(1)
+    readings = []
+    for k in range(600):
+        if k == 100:
+            sim.reset(rngs, mask=np.array([False, True]))
+            expected[1] = expected[1][:100]
+            draw(1)
+        for row in range(2):
+            if len(expected[row]) == k:
+                draw(row)
+        m = sim.measure(rngs)  # at rest: the readings are the noise itself
+        readings.append(np.stack([m.deflection, m.motor_velocity, m.load_velocity], axis=1))
+    readings = np.array(readings)  # (600, 2, 3)
+    for row in range(2):
+        noise = np.array(expected[row][:600]) * [sigma_z, sigma_w, sigma_w]
+        np.testing.assert_array_equal(readings[:, row], noise)
+
+
+def test_readings_are_fresh_arrays():
+    sim, rngs = make_sim(NonIdealities.realistic())
+    first = sim.measure(rngs)
+    kept = first.deflection.copy()
+    sim.step(np.array([0.3]), np.array([0]))
+    sim.measure(rngs)
+    np.testing.assert_array_equal(first.deflection, kept)
