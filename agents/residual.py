@@ -21,8 +21,6 @@ from __future__ import annotations
 import dataclasses
 import json
 import math
-import os
-import tempfile
 from collections.abc import Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -36,6 +34,7 @@ from stable_baselines3.common.vec_env.base_vec_env import VecEnv
 
 from agents import CONTROLLER_NAMES, make_controller
 from agents.controller import SWITCH, UNLOAD
+from agents.evaluation import atomic_write_text
 from dvsa_gym.observation import ObservationLayout
 from dvsa_gym.params import DVSAParams
 from dvsa_gym.task import Task, TaskConfig
@@ -437,23 +436,7 @@ class DVSATorqueResidualEnv(gym.Env):
 def save_config(directory: Path, config: ResidualConfig, extra: dict[str, Any]) -> None:
     """Write ``config.json`` atomically: the residual task, its signature and run metadata."""
     data = {"residual": dataclasses.asdict(config), "signature": config.env_signature(), **extra}
-    write_atomic(directory / CONFIG_FILE, json.dumps(data, indent=2, default=str) + "\n")
-
-
-def write_atomic(path: Path, text: str) -> None:
-    """Write text to ``path`` via a temporary file in the same folder and os.replace."""
-    path = Path(path)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=".tmp")
-    try:
-        with os.fdopen(fd, "w", encoding="utf-8") as f:
-            f.write(text)
-            f.flush()
-            os.fsync(f.fileno())
-        os.replace(tmp, path)
-    except BaseException:
-        Path(tmp).unlink(missing_ok=True)
-        raise
+    atomic_write_text(directory / CONFIG_FILE, json.dumps(data, indent=2, default=str) + "\n")
 
 
 def load_config(directory: str | Path) -> dict[str, Any]:
@@ -497,6 +480,11 @@ class ResidualPolicy:
             )
         )
         self.reset(1)
+
+    @property
+    def unload_events(self) -> np.ndarray | None:
+        """The base controller's unload counter (N,), None for pure RL."""
+        return None if self.base is None else self.base.unload_events
 
     def reset(self, num_envs: int) -> None:
         self.num_envs = num_envs

@@ -3,27 +3,19 @@ critic warm-up (docs/residual.md)."""
 
 from __future__ import annotations
 
-import os
-import tempfile
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 from stable_baselines3.common.callbacks import BaseCallback, EvalCallback
 
+from agents.evaluation import atomic_write
+
 
 def save_atomic(model, path: str | Path) -> None:
     """``model.save()`` to a temporary file beside ``path``, then ``os.replace``: a reader (or an
     interrupted run) never sees a half-written zip."""
-    path = Path(path)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.stem}.", suffix=".zip")
-    os.close(fd)
-    try:
-        model.save(tmp)
-        os.replace(tmp, path)
-    finally:
-        Path(tmp).unlink(missing_ok=True)
+    atomic_write(path, model.save)
 
 
 class SaveBestAtomic(BaseCallback):
