@@ -114,7 +114,7 @@ def advance_joints(
     tables,
     constants,
 ):
-    """One control period of every joint (docs/model.md, "One control period").
+    """One control period of every joint (docs/model.md, "Simulation kernels").
 
     Per row:
 

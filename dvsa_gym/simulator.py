@@ -2,7 +2,7 @@
 non-idealities, stepped for N joints at once. No Gymnasium here: the single env, the vector env
 and controllers on the bare model all use this class.
 
-Order of operations in one control period (docs/model.md, "One control period"):
+Order of operations in one control period (docs/model.md, "Simulation kernels"):
 
 1. the stiffness request is accepted (starts a 0.1 s switch) only when the joint is idle at
    another level and |z_1| < ``switch_deflection_threshold``; otherwise it is refused and
