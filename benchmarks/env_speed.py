@@ -8,7 +8,8 @@ Usage::
 
 All figures come from one run on one machine; the ratios are what the floors are about:
 single env >= 0.5x Pendulum-v1, vector env at N = 4096 >= 0.5x CartPole-v1's native vector env.
-Each measurement steps random (pre-sampled) actions and resets when an episode ends.
+Each measurement steps random (pre-sampled) actions and resets when an episode ends, after 5
+warm-up steps (so that a one-time compilation or cache load of numba kernels is not counted).
 """
 
 from __future__ import annotations
@@ -33,6 +34,8 @@ def single_env_rate(env_id: str, steps: int, **kwargs) -> float:
     env.action_space.seed(0)
     env.reset(seed=0)
     actions = [env.action_space.sample() for _ in range(256)]
+    for i in range(5):  # warm-up
+        env.step(actions[i])
     start = time.perf_counter()
     for i in range(steps):
         _, _, terminated, truncated, _ = env.step(actions[i % 256])
