@@ -52,6 +52,8 @@ TH_M, W_M, TH_L, W_L = 0, 1, 2, 3
 """State components x = [th_m, w_m, th_l, w_l] (same order as :mod:`dvsa_gym.dynamics`)."""
 PLACE_TILE = 32
 """Rows per tile in :func:`place_noise` (32 blocks of 256 x 3 doubles = 192 KiB)."""
+TRANSPOSE_TILE = 64
+"""Tile edge of :func:`transpose_into` (64 x 64 doubles = 32 KiB)."""
 SWITCH_DONE_TOLERANCE = 1e-12
 """[s] a switch ends when its elapsed time reaches switch_duration within this rounding slack."""
 
@@ -334,6 +336,20 @@ def current_stages(joints, constants):
 
 
 # ------------------------------------------------------------------------------ task batches
+@njit(cache=True, error_model="numpy")
+def transpose_into(destination, source, first_row):
+    """destination[first_row + c, i] = source[i, c] for a (N, K) ``source``: a window refill
+    of every row, copied in tiles of TRANSPOSE_TILE so that both sides stay in cache."""
+    rows, columns = source.shape
+    for i0 in range(0, rows, TRANSPOSE_TILE):
+        i1 = min(i0 + TRANSPOSE_TILE, rows)
+        for c0 in range(0, columns, TRANSPOSE_TILE):
+            c1 = min(c0 + TRANSPOSE_TILE, columns)
+            for c in range(c0, c1):
+                for i in range(i0, i1):
+                    destination[first_row + c, i] = source[i, c]
+
+
 @njit(cache=True, error_model="numpy")
 def count_invalid_actions(motor_action, level_request, num_levels):
     """(non-finite motor actions, levels outside [0, num_levels)) of a batch, for the env's

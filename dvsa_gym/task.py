@@ -196,12 +196,12 @@ class Task:
             return
         columns = np.arange(first_column, self._window_size)
         t = (self._window_start[rows, None] + columns[None, :]) * self.config.control_period
-        self._window[first_column:, rows] = self.batch.reference_rows(rows, t).T
-        d_m, d_l, level, contact = self.batch.schedules_rows(rows, t)
-        self._window_motor_disturbance[first_column:, rows] = d_m.T
-        self._window_load_disturbance[first_column:, rows] = d_l.T
-        self._window_level[first_column:, rows] = level.T
-        self._window_contact[first_column:, rows] = contact.T
+        samples = (self.batch.reference_rows(rows, t), *self.batch.schedules_rows(rows, t))
+        for window, sampled in zip(self._windows, samples, strict=True):
+            if rows.size == self.num_envs:  # every row: a tiled transpose
+                kernels.transpose_into(window, np.ascontiguousarray(sampled), first_column)
+            else:
+                window[first_column:, rows] = sampled.T
 
     def _refill_windows(self) -> None:
         """Start a new window at the current step of every row (when the next step would run
