@@ -119,12 +119,13 @@ class Task:
         # (columns, N) arrays whose column c holds step window_start[i] + c of row i. All rows
         # share the current column (a partial reset starts the new episodes mid-window), so one
         # step reads one contiguous (N,) slice of each array; the window is refilled before the
-        # next step would read past its end.
+        # next step would read past its end. Steps read the schedules at their column and the
+        # next, so those need WINDOW_STEPS columns; the reference needs the preview beyond.
         self._window_size = WINDOW_STEPS + int(self._preview_offsets[-1])
         self._lookahead = 1 + int(self._preview_offsets[-1])
         self._window_start = np.zeros(num_envs, dtype=np.int64)
-        shape = (self._window_size, num_envs)
-        self._window = np.zeros(shape)
+        self._window = np.zeros((self._window_size, num_envs))
+        shape = (WINDOW_STEPS, num_envs)
         self._window_motor_disturbance = np.zeros(shape)
         self._window_load_disturbance = np.zeros(shape)
         self._window_level = np.zeros(shape, dtype=np.intp)
@@ -196,7 +197,8 @@ class Task:
             return
         columns = np.arange(first_column, self._window_size)
         t = (self._window_start[rows, None] + columns[None, :]) * self.config.control_period
-        samples = (self.batch.reference_rows(rows, t), *self.batch.schedules_rows(rows, t))
+        schedules = self.batch.schedules_rows(rows, t[:, : WINDOW_STEPS - first_column])
+        samples = (self.batch.reference_rows(rows, t), *schedules)
         for window, sampled in zip(self._windows, samples, strict=True):
             if rows.size == self.num_envs:  # every row: a tiled transpose
                 kernels.transpose_into(window, np.ascontiguousarray(sampled), first_column)
