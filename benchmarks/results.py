@@ -126,7 +126,8 @@ def claims_section(records: Sequence[Mapping]) -> str:
             "Application: PID shows steady-state error and overshoot after the switch",
             f"after 7 s, pid: overshoot {pid_after[0]:.2f} %, e_ss {pid_after[1] * 1e3:.1f} mNm; "
             f"gs: {gs_after[0]:.2f} %, {gs_after[1] * 1e3:.1f} mNm",
-            verdict(pid_after[0] > gs_after[0] and pid_after[1] > gs_after[1]),
+            # "significant": at least 1 % overshoot and a steady-state error of 1 % of 5 Nm
+            verdict(pid_after[0] >= 1.0 and pid_after[1] >= 0.05),
         ),
     ]
     lines = ["| paper's claim | our measurement | verdict |", "|---|---|---|"]
@@ -261,6 +262,11 @@ def learning_curves(path: Path) -> str:
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--quick", action="store_true", help="one seed per case (smoke run)")
+    parser.add_argument(
+        "--reuse",
+        action="store_true",
+        help="rebuild docs/results.md from the records in docs/results/ without rerunning",
+    )
     args = parser.parse_args()
     FIGURES.mkdir(parents=True, exist_ok=True)
     RECORDS.mkdir(parents=True, exist_ok=True)
@@ -269,29 +275,41 @@ def main() -> None:
     def shrink(cases):
         return tuple(c.replace(seeds=c.seeds[:1]) for c in cases) if args.quick else cases
 
-    everyone = policies([*CLASSICAL, *LEARNED])
-    paper_records, paper_traces, _ = evaluate(everyone, shrink(paper()), show_progress=True)
-    write_records(paper_records, RECORDS / "paper.json")
-    plot_step_responses(paper_traces, FIGURES / "fig7_step_responses.png")
-    plot_application(paper_traces, FIGURES / "fig8_paper_application.png")
+    if args.reuse:
+        paper_records, mismatch_records, bench_records = (
+            json.loads((RECORDS / f"{name}.json").read_text())
+            for name in ("paper", "mismatch", "benchmark")
+        )
+    else:
+        everyone = policies([*CLASSICAL, *LEARNED])
+        paper_records, paper_traces, _ = evaluate(everyone, shrink(paper()), show_progress=True)
+        write_records(paper_records, RECORDS / "paper.json")
+        plot_step_responses(paper_traces, FIGURES / "fig7_step_responses.png")
+        plot_application(paper_traces, FIGURES / "fig8_paper_application.png")
 
-    step_mismatch = tuple(c for c in mismatch() if c.scenario != "paper-application")
-    mismatch_records, _, _ = evaluate(
-        policies(["drc", "drc-i"]), shrink(step_mismatch), show_progress=True, keep={}
-    )
-    write_records(mismatch_records, RECORDS / "mismatch.json")
+        step_mismatch = tuple(c for c in mismatch() if c.scenario != "paper-application")
+        mismatch_records, _, _ = evaluate(
+            policies(["drc", "drc-i"]), shrink(step_mismatch), show_progress=True, keep={}
+        )
+        write_records(mismatch_records, RECORDS / "mismatch.json")
 
-    bench_records, _, _ = evaluate(everyone, shrink(benchmark()), show_progress=True, keep={})
-    write_records(bench_records, RECORDS / "benchmark.json")
+        bench_records, _, _ = evaluate(everyone, shrink(benchmark()), show_progress=True, keep={})
+        write_records(bench_records, RECORDS / "benchmark.json")
 
     config_file = LEARNED["residual"] / "config.json"
     base = json.loads(config_file.read_text())["residual"]["base"] if config_file.exists() else "gs"
     curves = learning_curves(FIGURES / "learning_curve.png")
     minutes = (time.time() - start) / 60
+    run_file = RECORDS / "run.json"
+    if args.reuse:
+        minutes = json.loads(run_file.read_text())["minutes"] if run_file.exists() else minutes
+    else:
+        atomic_write_text(run_file, json.dumps({"minutes": round(minutes, 1)}) + "\n")
     text = f"""# Results
 
-Regenerate everything on this page with `{COMMAND}` ({minutes:.0f} min for this run on
-{platform.machine()}, 2 cores). Raw records (one per episode, metric names as in
+Regenerate everything on this page with `{COMMAND}` ({minutes:.0f} min on
+{platform.machine()}, 2 cores; `--reuse` rebuilds the page from the stored records).
+Raw records (one per episode, metric names as in
 `docs/metrics.md`) are in `docs/results/*.json` and `.csv`. All controllers get the nominal
 parameters; the plant may differ (mismatch cases). Control rate 10 kHz.
 
