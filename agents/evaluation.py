@@ -934,6 +934,7 @@ def atomic_write(path: str | os.PathLike, write: Callable[[str], None]) -> None:
     os.close(descriptor)
     try:
         write(temporary)
+        os.chmod(temporary, 0o644)  # mkstemp creates 0600; results and models are for sharing
         os.replace(temporary, path)
     except BaseException:
         Path(temporary).unlink(missing_ok=True)
