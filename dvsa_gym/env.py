@@ -151,15 +151,14 @@ class DVSATorqueEnv(gym.Env):
         random_duration: float = 2.0,
         render_mode: str | None = None,
     ) -> None:
-        kwargs = {} if preview_times is None else {"preview_times": tuple(preview_times)}
-        self.config = TaskConfig(
+        self.config = TaskConfig.from_env_kwargs(
             scenario=scenario,
             params=params,
             nonidealities=nonidealities,
             control_period=control_period,
             substeps=substeps,
+            preview_times=preview_times,
             random_duration=random_duration,
-            **kwargs,
         )
         self.task = Task(self.config, num_envs=1)
         self.params: DVSAParams = self.task.params

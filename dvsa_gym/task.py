@@ -63,6 +63,16 @@ class TaskConfig:
     preview_times: tuple[float, ...] = DEFAULT_PREVIEW_TIMES
     random_duration: float = 2.0
 
+    @classmethod
+    def from_env_kwargs(
+        cls, preview_times: tuple[float, ...] | None = None, **kwargs: object
+    ) -> TaskConfig:
+        """The config from an env constructor's keyword arguments (``preview_times=None``
+        keeps the default horizons)."""
+        if preview_times is not None:
+            kwargs["preview_times"] = tuple(preview_times)
+        return cls(**kwargs)
+
     def resolved_params(self) -> DVSAParams:
         return preset(self.params) if isinstance(self.params, str) else self.params
 

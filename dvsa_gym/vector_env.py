@@ -48,15 +48,14 @@ class DVSATorqueVectorEnv(VectorEnv):
         autoreset_mode: AutoresetMode | str = AutoresetMode.NEXT_STEP,
         render_mode: str | None = None,
     ) -> None:
-        kwargs = {} if preview_times is None else {"preview_times": tuple(preview_times)}
-        self.config = TaskConfig(
+        self.config = TaskConfig.from_env_kwargs(
             scenario=scenario,
             params=params,
             nonidealities=nonidealities,
             control_period=control_period,
             substeps=substeps,
+            preview_times=preview_times,
             random_duration=random_duration,
-            **kwargs,
         )
         self.num_envs = num_envs
         self.task = Task(self.config, num_envs=num_envs)
