@@ -26,19 +26,27 @@ import numpy as np
 
 DEFAULTS: dict[str, Any] = {
     "algo": "ppo",
-    "base": "gs",
-    "timesteps": 1_200_000,
-    "n_envs": 16,
+    "base": "drc-i",
+    "timesteps": 4_000_000,
+    "n_envs": 64,
     "seed": 0,
     "logdir": "runs",
     "out": "models/residual",
     "residual_scale": 0.2,
-    "decision_period": 1e-3,
-    "eval_freq": 100_000,
+    "residual_penalty": 0.0,
+    "decision_period": 1e-4,
+    "eval_freq": 500_000,
     "validation_episodes": 8,
     "critic_warmup": 50_000,
-    "checkpoint_freq": 100_000,
+    "checkpoint_freq": 500_000,
     "random_duration": 2.0,
+    "n_steps": 128,
+    "batch_size": 1024,
+    "n_epochs": 5,
+    "gamma": 0.99,
+    "learning_rate": 1e-3,
+    "log_std_init": -2.0,
+    "lr_schedule": "linear",
 }
 VALIDATION_SEED = 1_000_000
 """Validation episodes use seeds VALIDATION_SEED + i, never drawn in training (seed + i)."""
@@ -79,6 +87,12 @@ def parse_args(argv: list[str] | None = None) -> dict[str, Any]:
         help=f"residual bound s, fraction of tau_max (default {DEFAULTS['residual_scale']})",
     )
     add(
+        "--residual-penalty",
+        type=float,
+        help="weight c_a of the residual penalty -c_a a^2 in the reward "
+        f"(default {DEFAULTS['residual_penalty']})",
+    )
+    add(
         "--decision-period",
         type=float,
         help=f"seconds between agent decisions (default {DEFAULTS['decision_period']})",
@@ -108,6 +122,34 @@ def parse_args(argv: list[str] | None = None) -> dict[str, Any]:
         type=float,
         help=f"length of each random training scenario [s] (default {DEFAULTS['random_duration']})",
     )
+    add(
+        "--n-steps",
+        type=int,
+        help=f"PPO: decisions per env per rollout (default {DEFAULTS['n_steps']})",
+    )
+    add(
+        "--batch-size",
+        type=int,
+        help=f"minibatch size of each gradient step (default {DEFAULTS['batch_size']})",
+    )
+    add(
+        "--n-epochs",
+        type=int,
+        help=f"PPO: passes over each rollout (default {DEFAULTS['n_epochs']})",
+    )
+    add("--gamma", type=float, help=f"discount per decision (default {DEFAULTS['gamma']})")
+    add("--learning-rate", type=float, help=f"Adam step size (default {DEFAULTS['learning_rate']})")
+    add(
+        "--lr-schedule",
+        choices=["constant", "linear"],
+        help="learning rate over the run: constant, or linear decay to 0 "
+        f"(default {DEFAULTS['lr_schedule']})",
+    )
+    add(
+        "--log-std-init",
+        type=float,
+        help=f"initial log std of the Gaussian policy (default {DEFAULTS['log_std_init']})",
+    )
     args = vars(parser.parse_args(argv))
     options = dict(DEFAULTS)
     if args.get("config"):
@@ -124,10 +166,34 @@ def parse_args(argv: list[str] | None = None) -> dict[str, Any]:
         options.update(from_file)
     options.update({k: v for k, v in args.items() if v is not None and k in DEFAULTS})
     options["resume"] = args.get("resume")
-    for key in ("timesteps", "n_envs", "eval_freq", "validation_episodes"):
+    for key in (
+        "timesteps",
+        "n_envs",
+        "eval_freq",
+        "validation_episodes",
+        "n_steps",
+        "batch_size",
+        "n_epochs",
+    ):
         if int(options[key]) < 1:
             parser.error(f"--{key.replace('_', '-')} must be >= 1, got {options[key]}")
+    if not (0.0 < float(options["gamma"]) <= 1.0):
+        parser.error(f"--gamma must be in (0, 1], got {options['gamma']}")
     return options
+
+
+def learning_rate(options: dict[str, Any]):
+    """The Adam step size, or SB3's schedule of it (progress runs from 1 to 0)."""
+    rate = float(options["learning_rate"])
+    if not (rate > 0 and np.isfinite(rate)):
+        raise ValueError(f"learning_rate must be > 0, got {rate!r}")
+    if options["lr_schedule"] == "linear":
+        return lambda progress: progress * rate
+    if options["lr_schedule"] != "constant":
+        raise ValueError(
+            f"lr_schedule must be 'constant' or 'linear', got {options['lr_schedule']!r}"
+        )
+    return rate
 
 
 def build_model(options: dict[str, Any], env, tensorboard_log: str):
@@ -138,16 +204,16 @@ def build_model(options: dict[str, Any], env, tensorboard_log: str):
         model = PPO(
             "MlpPolicy",
             env,
-            n_steps=256,
-            batch_size=512,
-            n_epochs=10,
-            learning_rate=3e-4,
-            gamma=0.98,
+            n_steps=options["n_steps"],
+            batch_size=options["batch_size"],
+            n_epochs=options["n_epochs"],
+            learning_rate=learning_rate(options),
+            gamma=options["gamma"],
             gae_lambda=0.95,
             clip_range=0.2,
             ent_coef=0.0,
             max_grad_norm=0.5,
-            policy_kwargs={"net_arch": [64, 64], "log_std_init": -2.0},
+            policy_kwargs={"net_arch": [64, 64], "log_std_init": options["log_std_init"]},
             tensorboard_log=tensorboard_log,
             seed=options["seed"],
             device="cpu",
@@ -158,10 +224,10 @@ def build_model(options: dict[str, Any], env, tensorboard_log: str):
         model = SAC(
             "MlpPolicy",
             env,
-            learning_rate=3e-4,
+            learning_rate=learning_rate(options),
             buffer_size=300_000,
-            batch_size=256,
-            gamma=0.98,
+            batch_size=options["batch_size"],
+            gamma=options["gamma"],
             train_freq=1,
             gradient_steps=1,
             learning_starts=5_000,
@@ -202,6 +268,7 @@ def main(argv: list[str] | None = None) -> int:
     config = ResidualConfig(
         base=options["base"],
         residual_scale=options["residual_scale"],
+        residual_penalty=options["residual_penalty"],
         decision_period=options["decision_period"],
         random_duration=options["random_duration"],
     )

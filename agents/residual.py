@@ -5,7 +5,8 @@ The agent's action a in [-1, 1] is added to the base controller's motor command,
     u = u_base + s * tau_max * a                                   (Eq. RL1)
 
 with s = ``residual_scale``. The base controller runs at the env's control rate (10 kHz); the
-agent decides every ``decision_period`` (1 ms by default) and its residual is held in between.
+agent decides every ``decision_period`` (0.1 ms by default: every control period) and its
+residual is held in between.
 
 One batched engine, :class:`ResidualEngine`, drives N episodes of the native
 :class:`dvsa_gym.task.Task` (the engine of the native vector env) together; it serves
@@ -53,13 +54,15 @@ class ResidualConfig:
     Attributes:
         base: base controller name (``drc-i``, ``drc``, ``gs``, ``pid``) or ``none``.
         residual_scale: s of Eq. (RL1), fraction of the motor torque limit; ``none`` uses 1.
+        residual_penalty: c_a of Eq. (RL3), the weight of -c_a a^2 in the agent's reward.
         decision_period: seconds between agent decisions, a multiple of the control period.
         scenario, nonidealities, control_period, random_duration: the task (TaskConfig).
     """
 
-    base: str = "gs"
+    base: str = "drc-i"
     residual_scale: float = 0.2
-    decision_period: float = 1e-3
+    residual_penalty: float = 0.0
+    decision_period: float = 1e-4
     scenario: str = "random"
     nonidealities: str = "training"
     control_period: float = 1e-4
@@ -68,6 +71,8 @@ class ResidualConfig:
     def __post_init__(self) -> None:
         if self.base not in BASES:
             raise ValueError(f"base must be one of {list(BASES)}, got {self.base!r}")
+        if not (math.isfinite(self.residual_penalty) and self.residual_penalty >= 0.0):
+            raise ValueError(f"residual_penalty must be >= 0, got {self.residual_penalty!r}")
         if not (0.0 < self.residual_scale <= 1.0):
             raise ValueError(f"residual_scale must be in (0, 1], got {self.residual_scale!r}")
         k = self.decision_period / self.control_period
@@ -128,6 +133,10 @@ FEATURE_NAMES = (
     "base target - measured torque [Nm]",
     "base phase: unloading (0/1)",
     "base phase: switching (0/1)",
+    "u_base / tau_max at level 0 (else 0)",
+    "u_base / tau_max at level 1 (else 0)",
+    "u_base / tau_max at level 2 (else 0)",
+    "u_base / tau_max at level 3 (else 0)",
 )
 """The agent's observation (Eq. RL2), each entry clipped to [-10, 10]."""
 
@@ -140,7 +149,7 @@ def features(
     layout: ObservationLayout,
     base: Any = None,
 ) -> np.ndarray:
-    """Eq. (RL2): the agent's scaled observation (N, 21) from the env observation (N, 13) and
+    """Eq. (RL2): the agent's scaled observation (N, 25) from the env observation (N, 13) and
     the base controller's own state (its prefiltered torque target and supervisor phase)."""
     n = obs.shape[0]
     out = np.zeros((n, len(FEATURE_NAMES)), dtype=np.float32)
@@ -165,6 +174,7 @@ def features(
         out[:, 18] = base.last_target - obs[:, layout.torque]
         out[:, 19] = base.phase == UNLOAD
         out[:, 20] = base.phase == SWITCH
+    out[:, 21:25] = out[:, 10:14] * out[:, 16:17]
     np.clip(out, -10.0, 10.0, out=out)
     return out
 
@@ -281,7 +291,7 @@ class ResidualEngine:
             alive &= ~(term | trunc)
             self.obs = self.task.observation(self._rngs)
             self._plan_base()
-        mean_reward = total / cfg.substeps
+        mean_reward = total / cfg.substeps - cfg.residual_penalty * action**2  # Eq. (RL3)
         stats["return"] += mean_reward
         self.previous_action = action
         done = terminated | truncated
@@ -376,21 +386,24 @@ class DVSATorqueResidualEnv(gym.Env):
 
     ## Description
     ``DVSA-Torque-v0``'s task, with a base controller (``drc-i`` by default) running at the
-    control rate (10 kHz). Every ``decision_period`` (1 ms) the agent adds a residual to its
-    motor command, Eq. (RL1): u = u_base + s tau_max a. The stiffness follows the scenario's
-    requests through the base controller's supervisor (which unloads the joint first).
+    control rate (10 kHz). Every ``decision_period`` (0.1 ms by default) the agent adds a
+    residual to its motor command, Eq. (RL1): u = u_base + s tau_max a. The stiffness follows
+    the scenario's requests through the base controller's supervisor (which unloads the joint
+    first).
 
     ## Action Space
     ``Box(-1, 1, (1,), float32)``: a, clipped to [-1, 1]; NaN/inf raise ``ValueError``.
 
     ## Observation Space
-    ``Box(-10, 10, (18,), float32)``, Eq. (RL2): see :data:`FEATURE_NAMES` (scaled reference
+    ``Box(-10, 10, (25,), float32)``, Eq. (RL2): see :data:`FEATURE_NAMES` (scaled reference
     and preview, torque error, torque and its rate, velocities, level one-hot, switch state,
-    base command and the previous action).
+    base command, alone and per level, the previous action, and the base controller's target
+    and supervisor phase).
 
     ## Rewards
     The mean of ``DVSA-Torque-v0``'s per-step reward (Eq. R1) over the decision period, in
-    [-1.11, 0]; a limit violation adds Eq. (R2)'s charge for the steps left.
+    [-1.11, 0], minus ``residual_penalty`` a^2 (Eq. RL3, 0 by default); a limit violation adds
+    Eq. (R2)'s charge for the steps left.
 
     ## Starting State
     As ``DVSA-Torque-v0`` (a new seeded random scenario and, with the default ``training``
@@ -400,8 +413,8 @@ class DVSATorqueResidualEnv(gym.Env):
     As ``DVSA-Torque-v0``: terminated at the deflection limit, truncated at the scenario's end.
 
     ## Arguments
-    The fields of :class:`ResidualConfig`: ``base``, ``residual_scale``, ``decision_period``,
-    ``scenario``, ``nonidealities``, ``control_period``, ``random_duration``.
+    The fields of :class:`ResidualConfig`: ``base``, ``residual_scale``, ``residual_penalty``,
+    ``decision_period``, ``scenario``, ``nonidealities``, ``control_period``, ``random_duration``.
 
     ## Version History
     * v0: initial release.

@@ -3,6 +3,11 @@ table with the learned policies, and the learning curves.
 
     python benchmarks/results.py            # ~25 min on the 2-core machine
     python benchmarks/results.py --quick    # 1 seed per case (smoke run, not for the docs)
+    python benchmarks/results.py --learned-only   # after retraining: rerun the learned policies
+
+``--learned-only`` reruns the paper suite (for the figures) and the learned policies on the
+benchmark, and reuses the stored classical benchmark and mismatch records (the classical
+controllers are deterministic for a given seed, so rerunning them reproduces the same records).
 
 It runs the evaluator (agents/evaluation.py) on the suites of agents/suites.py, writes the raw
 records to docs/results/*.json (+ CSV), the figures to docs/figures/ and the text to
@@ -213,6 +218,13 @@ def residual_section(records: Sequence[Mapping], base: str) -> str:
         lines.append(
             f"| {key.replace('_', ' ')}s <= base | {mine} vs {theirs} | {verdict(mine <= theirs)} |"
         )
+    if best != base:
+        against_best = ", ".join(f"{f} {iae('residual', f) / iae(best, f):.3f}" for f in families)
+        lines += [
+            "",
+            f"For context, residual / `{best}` (the best classical controller) mean IAE: "
+            f"{r_iae / c_iae:.3f} overall; per family {against_best}.",
+        ]
     return "\n".join(lines)
 
 
@@ -267,7 +279,14 @@ def main() -> None:
         action="store_true",
         help="rebuild docs/results.md from the records in docs/results/ without rerunning",
     )
+    parser.add_argument(
+        "--learned-only",
+        action="store_true",
+        help="rerun only the learned policies on the benchmark (reuse the classical records)",
+    )
     args = parser.parse_args()
+    if args.reuse and args.learned_only:
+        parser.error("--reuse and --learned-only exclude each other")
     FIGURES.mkdir(parents=True, exist_ok=True)
     RECORDS.mkdir(parents=True, exist_ok=True)
     start = time.time()
@@ -287,13 +306,22 @@ def main() -> None:
         plot_step_responses(paper_traces, FIGURES / "fig7_step_responses.png")
         plot_application(paper_traces, FIGURES / "fig8_paper_application.png")
 
-        step_mismatch = tuple(c for c in mismatch() if c.scenario != "paper-application")
-        mismatch_records, _, _ = evaluate(
-            policies(["drc", "drc-i"]), shrink(step_mismatch), show_progress=True, keep={}
-        )
-        write_records(mismatch_records, RECORDS / "mismatch.json")
-
-        bench_records, _, _ = evaluate(everyone, shrink(benchmark()), show_progress=True, keep={})
+        if args.learned_only:
+            mismatch_records = json.loads((RECORDS / "mismatch.json").read_text())
+            stored = json.loads((RECORDS / "benchmark.json").read_text())
+            classical = [r for r in stored if r["policy"] in CLASSICAL]
+            learned = {k: v for k, v in everyone.items() if k not in CLASSICAL}
+            fresh, _, _ = evaluate(learned, shrink(benchmark()), show_progress=True, keep={})
+            bench_records = classical + list(fresh)
+        else:
+            step_mismatch = tuple(c for c in mismatch() if c.scenario != "paper-application")
+            mismatch_records, _, _ = evaluate(
+                policies(["drc", "drc-i"]), shrink(step_mismatch), show_progress=True, keep={}
+            )
+            write_records(mismatch_records, RECORDS / "mismatch.json")
+            bench_records, _, _ = evaluate(
+                everyone, shrink(benchmark()), show_progress=True, keep={}
+            )
         write_records(bench_records, RECORDS / "benchmark.json")
 
     config_file = LEARNED["residual"] / "config.json"
@@ -301,7 +329,7 @@ def main() -> None:
     curves = learning_curves(FIGURES / "learning_curve.png")
     minutes = (time.time() - start) / 60
     run_file = RECORDS / "run.json"
-    if args.reuse:
+    if args.reuse or args.learned_only:
         minutes = json.loads(run_file.read_text())["minutes"] if run_file.exists() else minutes
     else:
         atomic_write_text(run_file, json.dumps({"minutes": round(minutes, 1)}) + "\n")

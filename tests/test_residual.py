@@ -33,6 +33,10 @@ TINY = [
     "128",
     "--random-duration",
     "0.02",
+    "--n-steps",
+    "64",
+    "--batch-size",
+    "64",
 ]
 
 
@@ -44,7 +48,8 @@ def test_residual_env_is_registered_and_passes_sb3_checker():
 
 
 def test_residual_decision_holds_for_substeps_and_averages_reward():
-    config = ResidualConfig(base="none", random_duration=0.05)
+    config = ResidualConfig(base="none", decision_period=1e-3, random_duration=0.05)
+    assert config.substeps == 10
     engine = ResidualEngine(config, 2, seeds=[0, 1])
     engine.reset()
     before = engine.task.step_count.copy()
@@ -68,7 +73,8 @@ def test_bad_residual_config_names_the_field():
 
 
 def test_vec_env_episode_end_carries_terminal_observation():
-    env = ResidualVecEnv(ResidualConfig(base="none", random_duration=0.003), 2, seed=0)
+    config = ResidualConfig(base="none", decision_period=1e-3, random_duration=0.003)
+    env = ResidualVecEnv(config, 2, seed=0)
     env.reset()
     for _ in range(3):
         _, _, dones, infos = env.step(np.zeros((2, 1)))
@@ -133,3 +139,74 @@ def test_missing_corrupt_or_mismatched_model_is_refused(tmp_path):
         broken.writestr("junk", "junk")
     with pytest.raises(ValueError, match="corrupt"):
         load_policy(good)
+
+
+class _ZeroModel:
+    """Stands in for a trained model whose residual is exactly zero."""
+
+    def predict(self, observation, deterministic=True):
+        return np.zeros((len(observation), 1), dtype=np.float32), None
+
+
+@pytest.mark.parametrize("base", ["gs", "drc-i"])
+def test_zero_residual_reproduces_the_base_controller_exactly(base):
+    from agents import make_controller
+    from agents.evaluation import run_case, scenario_case
+    from agents.residual import ResidualPolicy
+    from dvsa_gym.params import DVSAParams
+
+    config = ResidualConfig(base=base)
+    zero = ResidualPolicy(_ZeroModel(), config, DVSAParams())
+    case = scenario_case("step-3", "realistic", seeds=(0, 1))
+    result = run_case(case, {"base": make_controller(base), "zero residual": zero})
+    for plain, residual in zip(
+        result.episodes["base"], result.episodes["zero residual"], strict=True
+    ):
+        np.testing.assert_array_equal(plain.torque, residual.torque)
+        np.testing.assert_array_equal(plain.motor_torque, residual.motor_torque)
+
+
+def test_untrained_policy_adds_a_zero_residual():
+    options = train.parse_args(["--base", "gs", "--n-envs", "2"])
+    env = ResidualVecEnv(ResidualConfig(base="gs", random_duration=0.01), 2, seed=0)
+    model = train.build_model(options, env, tensorboard_log=None)
+    obs = env.reset()
+    action, _ = model.predict(obs, deterministic=True)
+    np.testing.assert_array_equal(action, np.zeros_like(action))
+
+
+@pytest.mark.parametrize("algo", ["ppo", "sac"])
+def test_each_algorithm_trains_saves_reloads_and_evaluates_one_episode(tmp_path, algo):
+    from agents.evaluation import run_case, scenario_case
+
+    out = tmp_path / "model"
+    args = [*TINY, "--algo", algo, "--base", "gs", "--out", str(out)]
+    assert train.main([*args, "--logdir", str(tmp_path / "runs")]) == 0
+    policy = load_policy(out)
+    result = run_case(scenario_case("step-0", "realistic"), {"residual": policy})
+    (episode,) = result.episodes["residual"]
+    assert episode.time.size == 10_001 and np.isfinite(episode.torque).all()
+    assert not episode.terminated
+
+
+def test_tensorboard_events_hold_the_validation_control_metrics(tmp_path):
+    from tensorboard.backend.event_processing.event_accumulator import EventAccumulator
+
+    logs = tmp_path / "runs"
+    args = [*TINY, "--base", "gs", "--out", str(tmp_path / "m"), "--logdir", str(logs)]
+    assert train.main([*args, "--decision-period", "1e-3"]) == 0  # 20-decision episodes end
+    (events,) = logs.rglob("events.out.tfevents*")
+    accumulator = EventAccumulator(str(events))
+    accumulator.Reload()
+    tags = set(accumulator.Tags()["scalars"])
+    expected = {
+        "eval/mean_reward",
+        "eval/iae_Nms",
+        "eval/max_abs_error_Nm",
+        "eval/refused_switches",
+        "eval/limit_violations",
+        "rollout/ep_rew_mean",
+    }
+    assert expected <= tags, f"missing {sorted(expected - tags)}"
+    iae = [point.value for point in accumulator.Scalars("eval/iae_Nms")]
+    assert iae and all(value > 0 for value in iae)
