@@ -33,10 +33,10 @@ DEFAULTS: dict[str, Any] = {
     "logdir": "runs",
     "out": "models/residual",
     "residual_scale": 0.2,
-    "residual_penalty": 0.0,
+    "residual_penalty": 0.02,
     "decision_period": 1e-4,
     "eval_freq": 500_000,
-    "validation_episodes": 8,
+    "validation_episodes": 16,
     "critic_warmup": 50_000,
     "checkpoint_freq": 500_000,
     "random_duration": 2.0,
@@ -46,7 +46,7 @@ DEFAULTS: dict[str, Any] = {
     "gamma": 0.99,
     "learning_rate": 1e-3,
     "log_std_init": -2.0,
-    "lr_schedule": "linear",
+    "lr_schedule": "constant",
 }
 VALIDATION_SEED = 1_000_000
 """Validation episodes use seeds VALIDATION_SEED + i, never drawn in training (seed + i)."""
