@@ -148,7 +148,7 @@ def parse_args(argv: list[str] | None = None) -> dict[str, Any]:
     add(
         "--log-std-init",
         type=float,
-        help=f"initial log std of the Gaussian policy (default {DEFAULTS['log_std_init']})",
+        help=f"PPO: initial log std of the Gaussian policy (default {DEFAULTS['log_std_init']})",
     )
     args = vars(parser.parse_args(argv))
     options = dict(DEFAULTS)
@@ -179,20 +179,22 @@ def parse_args(argv: list[str] | None = None) -> dict[str, Any]:
             parser.error(f"--{key.replace('_', '-')} must be >= 1, got {options[key]}")
     if not (0.0 < float(options["gamma"]) <= 1.0):
         parser.error(f"--gamma must be in (0, 1], got {options['gamma']}")
+    rate = float(options["learning_rate"])
+    if not (np.isfinite(rate) and rate > 0):
+        parser.error(f"--learning-rate must be > 0, got {options['learning_rate']}")
+    if options["lr_schedule"] not in ("constant", "linear"):
+        parser.error(
+            f"--lr-schedule must be 'constant' or 'linear', got {options['lr_schedule']!r}"
+        )
     return options
 
 
 def learning_rate(options: dict[str, Any]):
-    """The Adam step size, or SB3's schedule of it (progress runs from 1 to 0)."""
+    """The Adam step size, or SB3's schedule of it (progress runs from 1 to 0); the options are
+    checked by :func:`parse_args`."""
     rate = float(options["learning_rate"])
-    if not (rate > 0 and np.isfinite(rate)):
-        raise ValueError(f"learning_rate must be > 0, got {rate!r}")
     if options["lr_schedule"] == "linear":
         return lambda progress: progress * rate
-    if options["lr_schedule"] != "constant":
-        raise ValueError(
-            f"lr_schedule must be 'constant' or 'linear', got {options['lr_schedule']!r}"
-        )
     return rate
 
 
