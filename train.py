@@ -34,6 +34,8 @@ DEFAULTS: dict[str, Any] = {
     "out": "models/residual",
     "residual_scale": 0.2,
     "residual_penalty": 0.02,
+    "switch_gate": False,
+    "residual_highpass": 0.0,
     "decision_period": 1e-4,
     "eval_freq": 500_000,
     "validation_episodes": 16,
@@ -91,6 +93,19 @@ def parse_args(argv: list[str] | None = None) -> dict[str, Any]:
         type=float,
         help="weight c_a of the residual penalty -c_a a^2 in the reward "
         f"(default {DEFAULTS['residual_penalty']})",
+    )
+    add(
+        "--switch-gate",
+        action=argparse.BooleanOptionalAction,
+        help="freeze the residual while the base supervisor switches the stiffness, Eq. (RL1) "
+        f"(default {'on' if DEFAULTS['switch_gate'] else 'off'})",
+    )
+    add(
+        "--residual-highpass",
+        type=float,
+        metavar="TAU_H",
+        help="time constant [s] of the high-pass on the residual, Eq. (RL4); 0 = off "
+        f"(default {DEFAULTS['residual_highpass']})",
     )
     add(
         "--decision-period",
@@ -177,6 +192,12 @@ def parse_args(argv: list[str] | None = None) -> dict[str, Any]:
     ):
         if int(options[key]) < 1:
             parser.error(f"--{key.replace('_', '-')} must be >= 1, got {options[key]}")
+    if not isinstance(options["switch_gate"], bool):
+        parser.error(f"switch_gate must be true or false, got {options['switch_gate']!r}")
+    try:
+        residual_config(options)
+    except (TypeError, ValueError) as error:
+        parser.error(str(error))
     if not (0.0 < float(options["gamma"]) <= 1.0):
         parser.error(f"--gamma must be in (0, 1], got {options['gamma']}")
     rate = float(options["learning_rate"])
@@ -187,6 +208,21 @@ def parse_args(argv: list[str] | None = None) -> dict[str, Any]:
             f"--lr-schedule must be 'constant' or 'linear', got {options['lr_schedule']!r}"
         )
     return options
+
+
+def residual_config(options: dict[str, Any]):
+    """The :class:`ResidualConfig` of the options; ValueError names a bad field."""
+    from agents.residual import ResidualConfig
+
+    return ResidualConfig(
+        base=options["base"],
+        residual_scale=float(options["residual_scale"]),
+        residual_penalty=float(options["residual_penalty"]),
+        switch_gate=bool(options["switch_gate"]),
+        residual_highpass=float(options["residual_highpass"]),
+        decision_period=float(options["decision_period"]),
+        random_duration=float(options["random_duration"]),
+    )
 
 
 def learning_rate(options: dict[str, Any]):
@@ -254,8 +290,9 @@ def main(argv: list[str] | None = None) -> int:
     import torch
     from stable_baselines3 import PPO, SAC
     from stable_baselines3.common.callbacks import CallbackList
+    from stable_baselines3.common.vec_env import VecMonitor
 
-    from agents.residual import ResidualConfig, ResidualVecEnv, save_config
+    from agents.residual import ResidualVecEnv, save_config
     from agents.training import (
         AtomicCheckpoint,
         ControlEvalCallback,
@@ -267,16 +304,12 @@ def main(argv: list[str] | None = None) -> int:
     torch.set_num_threads(1)
     out = Path(options["out"])
     out.mkdir(parents=True, exist_ok=True)
-    config = ResidualConfig(
-        base=options["base"],
-        residual_scale=options["residual_scale"],
-        residual_penalty=options["residual_penalty"],
-        decision_period=options["decision_period"],
-        random_duration=options["random_duration"],
-    )
-    env = ResidualVecEnv(config, options["n_envs"], seed=options["seed"])
-    eval_env = ResidualVecEnv(
-        config, options["validation_episodes"], seed=VALIDATION_SEED, fixed_seeds=True
+    config = residual_config(options)
+    env = VecMonitor(ResidualVecEnv(config, options["n_envs"], seed=options["seed"]))
+    eval_env = VecMonitor(
+        ResidualVecEnv(
+            config, options["validation_episodes"], seed=VALIDATION_SEED, fixed_seeds=True
+        )
     )
     stamp = time.strftime("%Y%m%d-%H%M%S")
     run_name = f"{options['algo']}-{options['base']}-seed{options['seed']}-{stamp}"

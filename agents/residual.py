@@ -2,11 +2,12 @@
 
 The agent's action a in [-1, 1] is added to the base controller's motor command,
 
-    u = u_base + s * tau_max * a                                   (Eq. RL1)
+    u = u_base + s * tau_max * a_applied                           (Eq. RL1)
 
-with s = ``residual_scale``. The base controller runs at the env's control rate (10 kHz); the
-agent decides every ``decision_period`` (0.1 ms by default: every control period) and its
-residual is held in between.
+with s = ``residual_scale``. By default a_applied = a; :class:`AppliedResidual` holds the two
+optional shapers (the switch gate, and the high-pass of Eq. RL4). The base controller runs at
+the env's control rate (10 kHz); the agent decides every ``decision_period`` (0.1 ms by
+default: every control period) and its residual is held in between.
 
 One batched engine, :class:`ResidualEngine`, drives N episodes of the native
 :class:`dvsa_gym.task.Task` (the engine of the native vector env) together; it serves
@@ -55,6 +56,10 @@ class ResidualConfig:
         base: base controller name (``drc-i``, ``drc``, ``gs``, ``pid``) or ``none``.
         residual_scale: s of Eq. (RL1), fraction of the motor torque limit; ``none`` uses 1.
         residual_penalty: c_a of Eq. (RL3), the weight of -c_a a^2 in the agent's reward.
+        switch_gate: while the base supervisor is in its SWITCH phase, the applied residual
+            of Eq. (RL1) stays at its value from before the switch (the flexure is being
+            reconfigured and the beam must stay undeflected); off by default.
+        residual_highpass: tau_h [s] of Eq. (RL4), the high-pass on the residual; 0 = off.
         decision_period: seconds between agent decisions, a multiple of the control period.
         scenario, nonidealities, control_period, random_duration: the task (TaskConfig).
     """
@@ -62,6 +67,8 @@ class ResidualConfig:
     base: str = "drc-i"
     residual_scale: float = 0.2
     residual_penalty: float = 0.0
+    switch_gate: bool = False
+    residual_highpass: float = 0.0
     decision_period: float = 1e-4
     scenario: str = "random"
     nonidealities: str = "training"
@@ -73,6 +80,12 @@ class ResidualConfig:
             raise ValueError(f"base must be one of {list(BASES)}, got {self.base!r}")
         if not (math.isfinite(self.residual_penalty) and self.residual_penalty >= 0.0):
             raise ValueError(f"residual_penalty must be >= 0, got {self.residual_penalty!r}")
+        tau_h = self.residual_highpass
+        if not (math.isfinite(tau_h) and (tau_h == 0.0 or tau_h >= self.control_period)):
+            raise ValueError(
+                f"residual_highpass must be 0 (off) or >= control_period "
+                f"({self.control_period!r} s), got {tau_h!r}"
+            )
         if not (0.0 < self.residual_scale <= 1.0):
             raise ValueError(f"residual_scale must be in (0, 1], got {self.residual_scale!r}")
         k = self.decision_period / self.control_period
@@ -105,9 +118,11 @@ class ResidualConfig:
         return {
             "base": self.base,
             "residual_scale": self.residual_scale,
+            "switch_gate": self.switch_gate,
+            "residual_highpass": self.residual_highpass,
             "decision_period": self.decision_period,
             "control_period": self.control_period,
-            "observation": FEATURE_NAMES,
+            "observation": feature_names(self),
         }
 
 
@@ -140,6 +155,57 @@ FEATURE_NAMES = (
 )
 """The agent's observation (Eq. RL2), each entry clipped to [-10, 10]."""
 
+LOWPASS_FEATURE = "residual low-pass m of Eq. (RL4)"
+"""The 26th entry, present only with the high-pass on (``residual_highpass`` > 0)."""
+
+
+def feature_names(config: ResidualConfig) -> tuple[str, ...]:
+    """The agent's observation entries for ``config`` (Eq. RL2)."""
+    return (*FEATURE_NAMES, LOWPASS_FEATURE) if config.residual_highpass > 0 else FEATURE_NAMES
+
+
+class AppliedResidual:
+    """a_applied of Eq. (RL1) for N rows, with its two shapers (docs/residual.md):
+
+    - the switch gate (``switch_gate``): where the base supervisor is in SWITCH, a_applied
+      keeps its value from the period before;
+    - the high-pass (``residual_highpass`` tau_h > 0), Eq. (RL4): a_applied = a - m, with m the
+      first-order low-pass of a, m <- m + (T / tau_h) (a - m), so a steady residual decays to
+      zero instead of fighting the base controller's integral action (m is frozen in SWITCH).
+    """
+
+    def __init__(self, config: ResidualConfig, num_envs: int) -> None:
+        self.config = config
+        self.value = np.zeros(num_envs)
+        """a_applied in the last control period."""
+        self.lowpass = np.zeros(num_envs)
+        """m of Eq. (RL4)."""
+
+    def reset_rows(self, mask: np.ndarray | None = None) -> None:
+        if mask is None:
+            self.value[:] = 0.0
+            self.lowpass[:] = 0.0
+        else:
+            self.value[mask] = 0.0
+            self.lowpass[mask] = 0.0
+
+    def __call__(self, action: np.ndarray, base: Any) -> np.ndarray:
+        """a_applied for this control period, given the agent's held ``action`` (N,)."""
+        cfg = self.config
+        hold = (
+            base.phase == SWITCH
+            if base is not None and cfg.switch_gate
+            else np.zeros(action.shape, dtype=bool)
+        )
+        shaped = action
+        if cfg.residual_highpass > 0.0:
+            shaped = action - self.lowpass  # Eq. (RL4)
+            step = cfg.control_period / cfg.residual_highpass
+            moved = self.lowpass + step * (action - self.lowpass)
+            self.lowpass = np.where(hold, self.lowpass, moved)
+        self.value = np.where(hold, self.value, shaped)
+        return self.value
+
 
 def features(
     obs: np.ndarray,
@@ -148,11 +214,13 @@ def features(
     params: DVSAParams,
     layout: ObservationLayout,
     base: Any = None,
+    lowpass: np.ndarray | None = None,
 ) -> np.ndarray:
     """Eq. (RL2): the agent's scaled observation (N, 25) from the env observation (N, 13) and
-    the base controller's own state (its prefiltered torque target and supervisor phase)."""
+    the base controller's own state (its prefiltered torque target and supervisor phase); with
+    ``lowpass`` (the high-pass on), m of Eq. (RL4) is a 26th entry."""
     n = obs.shape[0]
-    out = np.zeros((n, len(FEATURE_NAMES)), dtype=np.float32)
+    out = np.zeros((n, len(FEATURE_NAMES) + (lowpass is not None)), dtype=np.float32)
     ref = obs[:, layout.torque_ref]
     level = np.clip(
         np.rint(obs[:, layout.stiffness_level]).astype(np.intp), 0, params.num_levels - 1
@@ -175,6 +243,8 @@ def features(
         out[:, 19] = base.phase == UNLOAD
         out[:, 20] = base.phase == SWITCH
     out[:, 21:25] = out[:, 10:14] * out[:, 16:17]
+    if lowpass is not None:
+        out[:, 25] = lowpass
     np.clip(out, -10.0, 10.0, out=out)
     return out
 
@@ -188,6 +258,9 @@ class ResidualEngine:
         seeds: optional fixed seeds: with ``fixed_seeds`` every :meth:`reset` reseeds row i with
             ``seeds[i]`` (a fixed validation suite), else only the first reset does.
     """
+
+    render_mode: str | None = None
+    """No rendering (read by SB3's ``VecEnv.get_attr``)."""
 
     def __init__(
         self,
@@ -213,6 +286,7 @@ class ResidualEngine:
         self.base_command = np.zeros(num_envs)
         self.base_level = np.zeros(num_envs, dtype=np.intp)
         self.previous_action = np.zeros(num_envs)
+        self.applied = AppliedResidual(config, num_envs)
         self._episode_stats = self._zero_stats(num_envs)
 
     @staticmethod
@@ -236,6 +310,7 @@ class ResidualEngine:
         if self.base is not None:
             self.base.reset(self.num_envs)
         self.previous_action[:] = 0.0
+        self.applied.reset_rows()
         self._episode_stats = self._zero_stats(self.num_envs)
         self.obs = self.task.observation(self._rngs)
         self._plan_base()
@@ -251,7 +326,13 @@ class ResidualEngine:
 
     def agent_observation(self) -> np.ndarray:
         return features(
-            self.obs, self.base_command, self.previous_action, self.params, self.layout, self.base
+            self.obs,
+            self.base_command,
+            self.previous_action,
+            self.params,
+            self.layout,
+            self.base,
+            self.applied.lowpass if self.config.residual_highpass > 0 else None,
         )
 
     def step(
@@ -267,7 +348,7 @@ class ResidualEngine:
             raise ValueError(f"residual action must be finite, got {action}")
         action = np.clip(action, -1.0, 1.0)
         cfg, p = self.config, self.params
-        residual = cfg.scale * p.motor_torque_limit * action  # Eq. (RL1)
+        tau_s = cfg.scale * p.motor_torque_limit
         n = self.num_envs
         total = np.zeros(n)
         alive = np.ones(n, dtype=bool)
@@ -276,7 +357,7 @@ class ResidualEngine:
         dt = cfg.control_period
         stats = self._episode_stats
         for _ in range(cfg.substeps):
-            u = self.base_command + residual
+            u = self.base_command + tau_s * self.applied(action, self.base)  # Eq. (RL1)
             reward, term, trunc = self.task.step(u / p.motor_torque_limit, self.base_level)
             error = np.abs(self.task.sim.torque - self.task.torque_reference()[:, 0])
             total += np.where(alive, reward, 0.0)
@@ -317,6 +398,7 @@ class ResidualEngine:
         if self.base is not None:
             self.base.reset_rows(mask)
         self.previous_action[mask] = 0.0
+        self.applied.reset_rows(mask)
         for value in self._episode_stats.values():
             value[mask] = 0
         fresh = self.task.observation(self._rngs)
@@ -324,8 +406,8 @@ class ResidualEngine:
         self._plan_base()
 
 
-def observation_space() -> spaces.Box:
-    return spaces.Box(-10.0, 10.0, shape=(len(FEATURE_NAMES),), dtype=np.float32)
+def observation_space(config: ResidualConfig) -> spaces.Box:
+    return spaces.Box(-10.0, 10.0, shape=(len(feature_names(config)),), dtype=np.float32)
 
 
 def action_space() -> spaces.Box:
@@ -344,7 +426,7 @@ class ResidualVecEnv(VecEnv):
     ) -> None:
         seeds = None if seed is None else [seed + i for i in range(num_envs)]
         self.engine = ResidualEngine(config, num_envs, seeds, fixed_seeds)
-        super().__init__(num_envs, observation_space(), action_space())
+        super().__init__(num_envs, observation_space(config), action_space())
         self._actions: np.ndarray | None = None
 
     def reset(self) -> np.ndarray:
@@ -389,7 +471,9 @@ class DVSATorqueResidualEnv(gym.Env):
     control rate (10 kHz). Every ``decision_period`` (0.1 ms by default) the agent adds a
     residual to its motor command, Eq. (RL1): u = u_base + s tau_max a. The stiffness follows
     the scenario's requests through the base controller's supervisor (which unloads the joint
-    first).
+    first). Two optional shapers of the applied residual, both off by default:
+    ``switch_gate`` freezes it while the supervisor switches the stiffness, and
+    ``residual_highpass`` > 0 high-passes it (Eq. RL4).
 
     ## Action Space
     ``Box(-1, 1, (1,), float32)``: a, clipped to [-1, 1]; NaN/inf raise ``ValueError``.
@@ -398,7 +482,7 @@ class DVSATorqueResidualEnv(gym.Env):
     ``Box(-10, 10, (25,), float32)``, Eq. (RL2): see :data:`FEATURE_NAMES` (scaled reference
     and preview, torque error, torque and its rate, velocities, level one-hot, switch state,
     base command, alone and per level, the previous action, and the base controller's target
-    and supervisor phase).
+    and supervisor phase); ``(26,)`` with the high-pass on (its state m, :data:`LOWPASS_FEATURE`).
 
     ## Rewards
     The mean of ``DVSA-Torque-v0``'s per-step reward (Eq. R1) over the decision period, in
@@ -426,7 +510,7 @@ class DVSATorqueResidualEnv(gym.Env):
         self.config = ResidualConfig(**kwargs)
         self.engine = ResidualEngine(self.config, 1)
         self.params = self.engine.params
-        self.observation_space = observation_space()
+        self.observation_space = observation_space(self.config)
         self.action_space = action_space()
 
     def reset(self, *, seed: int | None = None, options: dict[str, Any] | None = None):
@@ -503,6 +587,7 @@ class ResidualPolicy:
         self.num_envs = num_envs
         self._count = np.zeros(num_envs, dtype=np.int64)
         self._action = np.zeros(num_envs)
+        self._applied = AppliedResidual(self.config, num_envs)
         if self.base is not None:
             self.base.reset(num_envs)
 
@@ -518,6 +603,7 @@ class ResidualPolicy:
             if start.any():
                 self._count[start] = 0
                 self._action[start] = 0.0
+                self._applied.reset_rows(start)
                 if self.base is not None:
                     self.base.reset_rows(start)
         if not np.isfinite(obs).all():
@@ -529,13 +615,22 @@ class ResidualPolicy:
             u_base, level = self.base.act(obs)
         decide = self._count % self.config.substeps == 0
         if decide.any():
-            agent_obs = features(obs, u_base, self._action, self.params, self.layout, self.base)
+            agent_obs = features(
+                obs,
+                u_base,
+                self._action,
+                self.params,
+                self.layout,
+                self.base,
+                self._applied.lowpass if self.config.residual_highpass > 0 else None,
+            )
             act, _ = self.model.predict(agent_obs, deterministic=deterministic)
             act = np.clip(np.asarray(act, dtype=np.float64).reshape(n), -1.0, 1.0)
             self._action = np.where(decide, act, self._action)
         self._count += 1
         tau_max = self.params.motor_torque_limit
-        u = u_base + self.config.scale * tau_max * self._action
+        applied = self._applied(self._action, self.base)
+        u = u_base + self.config.scale * tau_max * applied  # Eq. (RL1)
         motor = np.clip(u / tau_max, -1.0, 1.0).astype(np.float32)[:, None]
         action = {"motor": motor, "stiffness": level.astype(np.int64)}
         if single:
@@ -571,9 +666,10 @@ def load_policy(
         model = algo.load(model_file, device="cpu")
     except Exception as error:  # zip/pickle/torch errors: report as a corrupt file
         raise ValueError(f"model file {str(model_file)!r} is corrupt: {error}") from None
-    if model.observation_space.shape != observation_space().shape:
+    expected = observation_space(config).shape
+    if model.observation_space.shape != expected:
         raise ValueError(
             f"model {str(model_file)!r} expects observations of shape "
-            f"{model.observation_space.shape}, the residual env gives {observation_space().shape}"
+            f"{model.observation_space.shape}, the residual env gives {expected}"
         )
     return ResidualPolicy(model, config, params if params is not None else DVSAParams())

@@ -70,6 +70,8 @@ def test_bad_residual_config_names_the_field():
         ResidualConfig(base="lqr")
     with pytest.raises(ValueError, match="decision_period"):
         ResidualConfig(decision_period=1.5e-4)
+    with pytest.raises(ValueError, match="residual_highpass"):
+        ResidualConfig(residual_highpass=5e-5)
 
 
 def test_vec_env_episode_end_carries_terminal_observation():
@@ -164,6 +166,72 @@ def test_zero_residual_reproduces_the_base_controller_exactly(base):
     ):
         np.testing.assert_array_equal(plain.torque, residual.torque)
         np.testing.assert_array_equal(plain.motor_torque, residual.motor_torque)
+
+
+class _PhaseModel:
+    """Stands in for a trained model that asks for +0.5 normally and -0.5 once it sees the base
+    supervisor switching (observation entry "base phase: switching")."""
+
+    def predict(self, observation, deterministic=True):
+        switching = observation[:, FEATURE_NAMES.index("base phase: switching (0/1)")]
+        return np.where(switching > 0, -0.5, 0.5).astype(np.float32)[:, None], None
+
+
+@pytest.mark.parametrize("gate", [True, False])
+def test_residual_holds_its_pre_switch_value_while_the_supervisor_switches(gate):
+    from agents import make_controller
+    from agents.controller import SWITCH
+    from agents.residual import ResidualPolicy
+    from dvsa_gym.params import DVSAParams
+    from dvsa_gym.scenarios import ReferenceSegment, Scenario, StiffnessRequest
+    from dvsa_gym.vector_env import DVSATorqueVectorEnv
+
+    scenario = Scenario(
+        "switch under a constant reference",
+        0.4,
+        (ReferenceSegment("step", 0.0, value=0.5),),
+        stiffness=(StiffnessRequest(0.1, 3),),
+    )
+    params = DVSAParams()
+    env = DVSATorqueVectorEnv(num_envs=1, scenario=scenario, nonidealities="ideal")
+    policy = ResidualPolicy(_PhaseModel(), ResidualConfig(switch_gate=gate), params)
+    twin = make_controller("drc-i", params)  # sees the same observations: its command is u_base
+    twin.reset(1)
+    obs, _ = env.reset(seed=0)
+    phases, residuals = [], []
+    for _ in range(round(scenario.duration / 1e-4)):
+        action, _ = policy.predict(obs)
+        u_base, _ = twin.act(obs)
+        phases.append(int(policy.base.phase[0]))
+        residuals.append(float(action["motor"][0, 0]) * params.motor_torque_limit - u_base[0])
+        obs, *_ = env.step(action)
+    phases, residuals = np.array(phases), np.array(residuals)
+    switching = phases == SWITCH
+    assert switching.sum() > 100 and (~switching).sum() > 100  # the 0.1 s switch ran
+    full = 0.5 * 0.2 * params.motor_torque_limit
+    # Outside the switch the agent's +0.5 applies; inside it, the held +0.5 (gate) or its -0.5.
+    np.testing.assert_allclose(residuals[~switching], full, atol=1e-6)
+    np.testing.assert_allclose(residuals[switching], full if gate else -full, atol=1e-6)
+
+
+def test_highpass_lets_a_steady_residual_decay_and_freezes_during_a_switch():
+    from types import SimpleNamespace
+
+    from agents.controller import SWITCH, TRACK
+    from agents.residual import AppliedResidual
+
+    config = ResidualConfig(switch_gate=True, residual_highpass=0.01)  # tau_h = 100 periods
+    applied = AppliedResidual(config, 1)
+    base = SimpleNamespace(phase=np.array([TRACK]))
+    a = np.array([0.5])
+    values = [applied(a, base)[0] for _ in range(300)]
+    # Eq. (RL4): a_applied_k = a (1 - T / tau_h)^k for a constant a.
+    np.testing.assert_allclose(values, 0.5 * 0.99 ** np.arange(300), rtol=1e-12)
+    base.phase[:] = SWITCH
+    frozen = [applied(-a, base)[0] for _ in range(50)]
+    np.testing.assert_array_equal(frozen, values[-1])
+    base.phase[:] = TRACK
+    assert applied(-a, base)[0] == pytest.approx(-0.5 - 0.5 * (1 - 0.99**300))  # a - m
 
 
 def test_untrained_policy_adds_a_zero_residual():
