@@ -192,8 +192,6 @@ def parse_args(argv: list[str] | None = None) -> dict[str, Any]:
     ):
         if int(options[key]) < 1:
             parser.error(f"--{key.replace('_', '-')} must be >= 1, got {options[key]}")
-    if not isinstance(options["switch_gate"], bool):
-        parser.error(f"switch_gate must be true or false, got {options['switch_gate']!r}")
     try:
         residual_config(options)
     except (TypeError, ValueError) as error:
@@ -218,7 +216,7 @@ def residual_config(options: dict[str, Any]):
         base=options["base"],
         residual_scale=float(options["residual_scale"]),
         residual_penalty=float(options["residual_penalty"]),
-        switch_gate=bool(options["switch_gate"]),
+        switch_gate=options["switch_gate"],
         residual_highpass=float(options["residual_highpass"]),
         decision_period=float(options["decision_period"]),
         random_duration=float(options["random_duration"]),

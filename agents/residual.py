@@ -78,6 +78,8 @@ class ResidualConfig:
     def __post_init__(self) -> None:
         if self.base not in BASES:
             raise ValueError(f"base must be one of {list(BASES)}, got {self.base!r}")
+        if not isinstance(self.switch_gate, bool):
+            raise ValueError(f"switch_gate must be True or False, got {self.switch_gate!r}")
         if not (math.isfinite(self.residual_penalty) and self.residual_penalty >= 0.0):
             raise ValueError(f"residual_penalty must be >= 0, got {self.residual_penalty!r}")
         tau_h = self.residual_highpass
@@ -180,6 +182,11 @@ class AppliedResidual:
         """a_applied in the last control period."""
         self.lowpass = np.zeros(num_envs)
         """m of Eq. (RL4)."""
+
+    @property
+    def observed_lowpass(self) -> np.ndarray | None:
+        """m as the agent sees it (Eq. RL2's 26th entry), None with the high-pass off."""
+        return self.lowpass if self.config.residual_highpass > 0 else None
 
     def reset_rows(self, mask: np.ndarray | None = None) -> None:
         if mask is None:
@@ -332,7 +339,7 @@ class ResidualEngine:
             self.params,
             self.layout,
             self.base,
-            self.applied.lowpass if self.config.residual_highpass > 0 else None,
+            self.applied.observed_lowpass,
         )
 
     def step(
@@ -498,7 +505,8 @@ class DVSATorqueResidualEnv(gym.Env):
 
     ## Arguments
     The fields of :class:`ResidualConfig`: ``base``, ``residual_scale``, ``residual_penalty``,
-    ``decision_period``, ``scenario``, ``nonidealities``, ``control_period``, ``random_duration``.
+    ``switch_gate``, ``residual_highpass``, ``decision_period``, ``scenario``, ``nonidealities``,
+    ``control_period``, ``random_duration``.
 
     ## Version History
     * v0: initial release.
@@ -622,7 +630,7 @@ class ResidualPolicy:
                 self.params,
                 self.layout,
                 self.base,
-                self._applied.lowpass if self.config.residual_highpass > 0 else None,
+                self._applied.observed_lowpass,
             )
             act, _ = self.model.predict(agent_obs, deterministic=deterministic)
             act = np.clip(np.asarray(act, dtype=np.float64).reshape(n), -1.0, 1.0)

@@ -72,6 +72,8 @@ def test_bad_residual_config_names_the_field():
         ResidualConfig(decision_period=1.5e-4)
     with pytest.raises(ValueError, match="residual_highpass"):
         ResidualConfig(residual_highpass=5e-5)
+    with pytest.raises(ValueError, match="switch_gate"):
+        ResidualConfig(switch_gate="no")
 
 
 def test_vec_env_episode_end_carries_terminal_observation():
