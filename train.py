@@ -37,7 +37,7 @@ DEFAULTS: dict[str, Any] = {
     "switch_gate": False,
     "residual_highpass": 0.0,
     "decision_period": 1e-4,
-    "eval_freq": 500_000,
+    "eval_freq": 1_000_000,
     "validation_episodes": 16,
     "critic_warmup": 50_000,
     "checkpoint_freq": 500_000,
@@ -49,6 +49,7 @@ DEFAULTS: dict[str, Any] = {
     "learning_rate": 1e-3,
     "log_std_init": -2.0,
     "lr_schedule": "constant",
+    "selection": "families",
 }
 VALIDATION_SEED = 1_000_000
 """Validation episodes use seeds VALIDATION_SEED + i, never drawn in training (seed + i)."""
@@ -165,6 +166,14 @@ def parse_args(argv: list[str] | None = None) -> dict[str, Any]:
         type=float,
         help=f"PPO: initial log std of the Gaussian policy (default {DEFAULTS['log_std_init']})",
     )
+    add(
+        "--selection",
+        choices=["families", "reward"],
+        help="which validated model to keep: 'families', the lowest worst per-family IAE "
+        "ratio to the base controller on the validation suite (the benchmark's families on "
+        "other seeds), or 'reward', the highest mean reward on the random validation episodes "
+        f"(default {DEFAULTS['selection']})",
+    )
     args = vars(parser.parse_args(argv))
     options = dict(DEFAULTS)
     if args.get("config"):
@@ -201,6 +210,8 @@ def parse_args(argv: list[str] | None = None) -> dict[str, Any]:
     rate = float(options["learning_rate"])
     if not (np.isfinite(rate) and rate > 0):
         parser.error(f"--learning-rate must be > 0, got {options['learning_rate']}")
+    if options["selection"] not in ("families", "reward"):
+        parser.error(f"--selection must be 'families' or 'reward', got {options['selection']!r}")
     if options["lr_schedule"] not in ("constant", "linear"):
         parser.error(
             f"--lr-schedule must be 'constant' or 'linear', got {options['lr_schedule']!r}"
@@ -295,9 +306,11 @@ def main(argv: list[str] | None = None) -> int:
         AtomicCheckpoint,
         ControlEvalCallback,
         CriticWarmup,
+        FamilySelection,
         SaveBestAtomic,
         save_atomic,
     )
+    from agents.validation import FamilyValidator
 
     torch.set_num_threads(1)
     out = Path(options["out"])
@@ -324,6 +337,10 @@ def main(argv: list[str] | None = None) -> int:
         },
         "command": " ".join(["python", "train.py", *(argv if argv is not None else sys.argv[1:])]),
     }
+    previous = out / "config.json"
+    previous_best = None
+    if options["resume"] and previous.is_file():  # the kept model of the run being resumed
+        previous_best = json.loads(previous.read_text(encoding="utf-8")).get("selected")
     save_config(out, config, {**meta, "status": "training"})
 
     if options["resume"]:
@@ -341,11 +358,17 @@ def main(argv: list[str] | None = None) -> int:
     remaining = max(0, int(options["timesteps"]) - int(model.num_timesteps))
 
     per_env = lambda steps: max(1, int(steps) // options["n_envs"])  # noqa: E731
+    selection = None
+    if options["selection"] == "families":
+        selection = FamilySelection(
+            FamilyValidator(config), out / "model.zip", previous_best, out / "evaluated"
+        )
     eval_callback = ControlEvalCallback(
         eval_env,
         n_eval_episodes=options["validation_episodes"],
         eval_freq=per_env(options["eval_freq"]),
-        callback_on_new_best=SaveBestAtomic(out / "model.zip"),
+        callback_on_new_best=SaveBestAtomic(out / "model.zip") if selection is None else None,
+        callback_after_eval=selection,
         deterministic=True,
         verbose=0,
     )
@@ -385,6 +408,7 @@ def main(argv: list[str] | None = None) -> int:
             "num_timesteps": int(model.num_timesteps),
             "wall_time_s": round(wall, 1),
             "best_validation_reward": float(eval_callback.best_mean_reward),
+            "selected": None if selection is None else selection.best,
         },
     )
     print(

@@ -23,7 +23,7 @@ from __future__ import annotations
 import dataclasses
 import json
 import math
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
@@ -577,6 +577,7 @@ class ResidualPolicy:
     name: str = "residual"
 
     def __post_init__(self) -> None:
+        self._actor = deterministic_actor(self.model)
         self.base = (
             None
             if self.config.base == "none"
@@ -632,8 +633,11 @@ class ResidualPolicy:
                 self.base,
                 self._applied.observed_lowpass,
             )
-            act, _ = self.model.predict(agent_obs, deterministic=deterministic)
-            act = np.clip(np.asarray(act, dtype=np.float64).reshape(n), -1.0, 1.0)
+            if deterministic:
+                act = self._actor(agent_obs)
+            else:
+                act, _ = self.model.predict(agent_obs, deterministic=False)
+                act = np.clip(np.asarray(act, dtype=np.float64).reshape(n), -1.0, 1.0)
             self._action = np.where(decide, act, self._action)
         self._count += 1
         tau_max = self.params.motor_torque_limit
@@ -644,6 +648,37 @@ class ResidualPolicy:
         if single:
             action = {"motor": motor[0], "stiffness": action["stiffness"][0]}
         return action, state
+
+
+def deterministic_actor(model: Any) -> Callable[[np.ndarray], np.ndarray]:
+    """``obs (N, d) -> a (N,)``: the model's deterministic action, clipped to [-1, 1].
+
+    For PPO it is the same computation as ``model.predict(obs, deterministic=True)`` (the
+    Gaussian's mean, ``action_net`` of the actor's latent, then the clip), without SB3's
+    per-call overhead (about 0.4 ms, most of a 10 kHz rollout's time); other algorithms go
+    through ``model.predict``. ``tests/test_residual.py`` checks that the two agree exactly.
+    """
+    import torch
+    from stable_baselines3.common.policies import ActorCriticPolicy
+
+    policy = getattr(model, "policy", None)
+    if not isinstance(policy, ActorCriticPolicy):
+
+        def predict(obs: np.ndarray) -> np.ndarray:
+            act, _ = model.predict(obs, deterministic=True)
+            return np.clip(np.asarray(act, dtype=np.float64).reshape(len(obs)), -1.0, 1.0)
+
+        return predict
+
+    def forward(obs: np.ndarray) -> np.ndarray:
+        with torch.no_grad():
+            tensor = torch.as_tensor(obs, dtype=torch.float32)
+            features = policy.extract_features(tensor, policy.pi_features_extractor)
+            mean = policy.action_net(policy.mlp_extractor.forward_actor(features))
+        act = np.clip(mean.numpy().reshape(len(obs)), -1.0, 1.0)
+        return act.astype(np.float64)
+
+    return forward
 
 
 def load_policy(

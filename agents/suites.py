@@ -14,6 +14,8 @@ The suites (sizes and run times in docs/metrics.md, "Suites"):
 - ``robustness``: +/-30 % randomized parameters (``"training"``) on the same five scenarios,
   and the ``-disturbance`` and ``-contact`` variants, realistic.
 - ``benchmark``: the final table, realistic (:func:`benchmark`).
+- ``validation``: the benchmark's cases on other seeds, the suite ``train.py`` selects models
+  on (:func:`validation`).
 
 Ideal cases are deterministic, so one seed says everything; with realistic non-idealities the
 seed draws the sensor noise (and, under ``"training"``, the plant parameters).
@@ -190,6 +192,16 @@ def robustness() -> tuple[EvalCase, ...]:
     return tuple(cases)
 
 
+def _benchmark_families(
+    noisy_seeds: Sequence[int], randomized_seeds: Sequence[int]
+) -> tuple[EvalCase, ...]:
+    cases = [_case(s, "realistic", noisy_seeds) for s in (*STEP_SCENARIOS, APPLICATION_SCENARIO)]
+    cases += [_case(f"{s}-disturbance", "realistic", noisy_seeds) for s in STEP_SCENARIOS]
+    cases += [_case(f"{s}-contact", "realistic", noisy_seeds) for s in STEP_SCENARIOS]
+    cases += _randomized(STEP_SCENARIOS, randomized_seeds)
+    return tuple(cases)
+
+
 def benchmark() -> tuple[EvalCase, ...]:
     """The final table (docs/results.md), every case with realistic non-idealities.
 
@@ -199,11 +211,25 @@ def benchmark() -> tuple[EvalCase, ...]:
     left to the ``robustness`` suite: each costs as much as ten step cases (100k control
     periods at 10 kHz), and the step variants already test the same rejection at every level.
     """
-    cases = [_case(s, "realistic", NOISY_SEEDS) for s in (*STEP_SCENARIOS, APPLICATION_SCENARIO)]
-    cases += [_case(f"{s}-disturbance", "realistic", NOISY_SEEDS) for s in STEP_SCENARIOS]
-    cases += [_case(f"{s}-contact", "realistic", NOISY_SEEDS) for s in STEP_SCENARIOS]
-    cases += _randomized(STEP_SCENARIOS, RANDOMIZED_SEEDS)
-    return tuple(cases)
+    return _benchmark_families(NOISY_SEEDS, RANDOMIZED_SEEDS)
+
+
+VALIDATION_NOISY_SEEDS = tuple(range(100, 116))
+"""Noise seeds of the validation suite's nominal-plant cases (the benchmark uses 0-3)."""
+VALIDATION_RANDOMIZED_SEEDS = tuple(range(100, 132))
+"""Plant draws of the validation suite's randomized cases (the benchmark uses 0-7)."""
+
+
+def validation() -> tuple[EvalCase, ...]:
+    """The benchmark's cases on other seeds, four times as many: 16 noise seeds per nominal
+    case, 32 plant draws per randomized case (the benchmark's mix of families, so a mean over
+    its episodes weighs the families as the benchmark does). The randomized cases need the
+    many draws: the stiff-plant limit cycle of docs/residual.md appears in a minority of them.
+
+    ``train.py`` selects the model it keeps on this suite (docs/residual.md, "Model
+    selection"), so the benchmark's own seeds never inform training.
+    """
+    return _benchmark_families(VALIDATION_NOISY_SEEDS, VALIDATION_RANDOMIZED_SEEDS)
 
 
 SUITES: Mapping[str, Callable[[], tuple[EvalCase, ...]]] = {
@@ -212,6 +238,7 @@ SUITES: Mapping[str, Callable[[], tuple[EvalCase, ...]]] = {
     "mismatch": mismatch,
     "robustness": robustness,
     "benchmark": benchmark,
+    "validation": validation,
 }
 """Suite name -> the function that builds its cases."""
 
@@ -241,4 +268,5 @@ __all__ = [
     "family_of",
     "suite",
     "suite_names",
+    "validation",
 ]

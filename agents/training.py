@@ -9,7 +9,10 @@ from typing import Any
 import numpy as np
 from stable_baselines3.common.callbacks import BaseCallback, EvalCallback
 
+from agents import CONTROLLER_NAMES
 from agents.evaluation import atomic_write
+from agents.residual import deterministic_actor
+from agents.validation import FamilyScores, FamilyValidator, selection_score
 
 
 def save_atomic(model, path: str | Path) -> None:
@@ -119,3 +122,58 @@ class ControlEvalCallback(EvalCallback):
             self.logger.record("eval/limit_violations", float(self._terminated))
             self.logger.dump(self.num_timesteps)
         return keep_going
+
+
+class FamilySelection(BaseCallback):
+    """``callback_after_eval`` of :class:`EvalCallback`: run the model on the validation suite
+    (:class:`agents.validation.FamilyValidator`: the benchmark's families on other seeds), log
+    its IAE ratio to the base controller per family and its mean IAE's ratio to the best
+    classical controller's, and keep the model whose worst ratio is lowest
+    (:func:`agents.validation.selection_score`; docs/residual.md, "Model selection").
+
+    Args:
+        validator: the suite, built for the training task.
+        path: where the kept model is saved (atomically).
+        best: the ``best`` record of the run a resumed run continues (its kept model stays
+            unless a later one does better).
+        keep_dir: if given, every validated model is also saved there as
+            ``<decisions>.zip`` (for studies of the learning run).
+    """
+
+    def __init__(
+        self,
+        validator: FamilyValidator,
+        path: str | Path,
+        best: dict[str, Any] | None = None,
+        keep_dir: str | Path | None = None,
+    ) -> None:
+        super().__init__()
+        self.validator = validator
+        self.path = Path(path)
+        self.keep_dir = None if keep_dir is None else Path(keep_dir)
+        self.base: FamilyScores | None = None
+        self.classical: dict[str, FamilyScores] = {}
+        self.best = best
+        """Decisions and ratios of the kept model."""
+        self.best_ratio = np.inf if best is None else float(best["ratios"]["worst"])
+
+    def _on_step(self) -> bool:
+        if not self.classical:  # the references, once: every classical controller alone
+            run = self.validator.run_controller
+            self.classical = {name: run(name) for name in CONTROLLER_NAMES}
+            base = self.validator.config.base
+            self.base = self.classical["drc-i" if base == "none" else base]
+        scores = self.validator.run(deterministic_actor(self.model))
+        ratios = selection_score(scores, self.base, self.classical)
+        for name, ratio in ratios.items():
+            self.logger.record(f"validation/{name.replace(' ', '_')}_iae_ratio", ratio)
+        self.logger.record("validation/refused_switches", scores.refused_switches)
+        self.logger.record("validation/limit_violations", scores.terminated)
+        if self.keep_dir is not None:
+            self.keep_dir.mkdir(parents=True, exist_ok=True)
+            save_atomic(self.model, self.keep_dir / f"{self.num_timesteps}.zip")
+        if ratios["worst"] < self.best_ratio:
+            self.best_ratio = ratios["worst"]
+            self.best = {"decisions": int(self.num_timesteps), "ratios": ratios}
+            save_atomic(self.model, self.path)
+        return True

@@ -1,14 +1,16 @@
-"""The switch-gate probe of docs/residual.md: the shipped residual model (trained without the
-gate) on Fig. 8's application scenario, as trained and with ``switch_gate`` turned on at
-inference only, beside its base DRC-I. A diagnostic, not a shipped configuration.
+"""The switch-gate probe of docs/residual.md: a residual model trained without the gate (the
+shipped one by default) on Fig. 8's application scenario, as trained and with ``switch_gate``
+turned on at inference only, beside its base DRC-I. A diagnostic, not a shipped configuration.
 
-    python benchmarks/switch_gate_probe.py        # ~3 min on the 2-core machine
+    python benchmarks/switch_gate_probe.py                 # ~3 min on the 2-core machine
+    python benchmarks/switch_gate_probe.py --model DIR     # a model folder or .zip
 
 Prints the IAE per noise seed and the mean |error| in the level 0->3 switch window (6.8-6.9 s).
 """
 
 from __future__ import annotations
 
+import argparse
 import dataclasses
 from pathlib import Path
 
@@ -25,7 +27,9 @@ WINDOW = (6.8, 6.9)
 
 
 def main() -> None:
-    trained = load_policy(MODEL)
+    parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    parser.add_argument("--model", default=str(MODEL), help=f"model (default {MODEL})")
+    trained = load_policy(parser.parse_args().model)
     gated = ResidualPolicy(
         trained.model, dataclasses.replace(trained.config, switch_gate=True), trained.params
     )

@@ -46,7 +46,9 @@ class TaskConfig:
 
     Attributes:
         scenario: a registered scenario name, a JSON path, ``"random"`` (a fresh seeded
-            scenario every episode) or a :class:`Scenario`.
+            scenario every episode) or a :class:`Scenario`; or a tuple of names/paths/
+            scenarios, one per row (N of them: a fixed suite of different episodes in one
+            batch, e.g. a validation suite).
         params: a parameter preset name or a :class:`DVSAParams`.
         nonidealities: ``"ideal"``, ``"realistic"``, ``"training"`` or a :class:`NonIdealities`.
         control_period: seconds per env step (the agent's decision period).
@@ -55,7 +57,7 @@ class TaskConfig:
         random_duration: length of ``"random"`` scenarios [s].
     """
 
-    scenario: str | Scenario = "random"
+    scenario: str | Scenario | tuple[str | Scenario, ...] = "random"
     params: str | DVSAParams = "paper"
     nonidealities: str | NonIdealities = "realistic"
     control_period: float = 1e-4
@@ -108,19 +110,25 @@ class Task:
                 )
             offsets.append(k)
         self._preview_offsets = np.asarray(offsets, dtype=np.intp)
-        self._fixed_scenario: Scenario | None = None
-        if isinstance(config.scenario, Scenario):
-            self._fixed_scenario = config.scenario
-        elif config.scenario != "random":
-            self._fixed_scenario = load_scenario(config.scenario)
-        if self._fixed_scenario is not None:
-            self._fixed_scenario.validate_levels(self.params.num_levels)
+        self._fixed_scenarios: list[Scenario] | None = None
+        """One scenario per row, or None for ``"random"`` (drawn at every reset)."""
+        if isinstance(config.scenario, tuple | list):
+            if len(config.scenario) != num_envs:
+                raise ValueError(
+                    f"scenario has {len(config.scenario)} entries (one per row), "
+                    f"but num_envs is {num_envs}"
+                )
+            self._fixed_scenarios = [_resolve(s) for s in config.scenario]
+        elif isinstance(config.scenario, Scenario) or config.scenario != "random":
+            self._fixed_scenarios = [_resolve(config.scenario)] * num_envs
+        for scenario in self._fixed_scenarios or ():
+            scenario.validate_levels(self.params.num_levels)
         if not (config.random_duration > 0 and math.isfinite(config.random_duration)):
             raise ValueError(f"random_duration must be > 0 s, got {config.random_duration!r}")
         self.sim = Simulator(
             self.params, self.nonidealities, dt, substeps=config.substeps, num_envs=num_envs
         )
-        self.scenarios: list[Scenario] = [self._fixed_scenario or _placeholder()] * num_envs
+        self.scenarios: list[Scenario] = list(self._fixed_scenarios or [_placeholder()] * num_envs)
         self.batch = ScenarioBatch(self.scenarios)
         self.step_count = np.zeros(num_envs, dtype=np.int64)
         self.max_steps = np.ones(num_envs, dtype=np.int64)
@@ -172,7 +180,7 @@ class Task:
         mask = np.ones(n, dtype=bool) if mask is None else np.asarray(mask, dtype=bool)
         rows = np.flatnonzero(mask)
         column = self._column()  # before the step counts of ``rows`` go back to 0
-        if self._fixed_scenario is None:
+        if self._fixed_scenarios is None:
             new = [
                 random_scenario(rngs[i], self.params.num_levels, self.config.random_duration)
                 for i in rows
@@ -327,6 +335,10 @@ class Task:
 
     def scenario_of(self, row: int) -> Scenario:
         return self.scenarios[row]
+
+
+def _resolve(scenario: str | Scenario) -> Scenario:
+    return scenario if isinstance(scenario, Scenario) else load_scenario(scenario)
 
 
 def _placeholder() -> Scenario:

@@ -253,6 +253,24 @@ def test_rows_reset_at_different_times_equal_single_envs_across_window_refills()
             assert reward[i] == r[0]
 
 
+def test_a_tuple_of_scenarios_gives_each_row_its_own_and_equals_single_tasks():
+    names = ("step-0", "step-3-contact", "paper-application")
+    batch = Task(TaskConfig(scenario=names), len(names))
+    singles = [Task(TaskConfig(scenario=name), 1) for name in names]
+    batch.reset([np.random.default_rng(i) for i in range(3)])
+    for i, task in enumerate(singles):
+        task.reset([np.random.default_rng(i)])
+    assert [batch.scenario_of(i).name for i in range(3)] == list(names)
+    np.testing.assert_array_equal(batch.max_steps, [10_000, 10_000, 100_000])
+    for _ in range(50):
+        reward, _, _ = batch.step(np.full(3, 0.1), batch.requested_level.copy())
+        for i, task in enumerate(singles):
+            r, _, _ = task.step(np.array([0.1]), task.requested_level.copy())
+            assert reward[i] == r[0]
+    with pytest.raises(ValueError, match="scenario has 3 entries"):
+        Task(TaskConfig(scenario=names), 2)
+
+
 def test_observations_are_fresh_float32_arrays():
     env = gym.make("DVSA-Torque-v0")
     first, _ = env.reset(seed=0)

@@ -268,6 +268,20 @@ def test_suites_are_well_formed():
         suites.suite("nope")
 
 
+def test_validation_suite_is_the_benchmark_four_times_over_on_other_seeds():
+    benchmark, validation = suites.suite("benchmark"), suites.suite("validation")
+    assert [c.name for c in validation] == [c.name for c in benchmark]
+    for mine, theirs in zip(validation, benchmark, strict=True):
+        assert (mine.scenario, mine.family, mine.plant) == (
+            theirs.scenario,
+            theirs.family,
+            theirs.plant,
+        )
+        assert mine.nonidealities == theirs.nonidealities
+        assert len(mine.seeds) == 4 * len(theirs.seeds)
+        assert not set(mine.seeds) & set(theirs.seeds)
+
+
 def test_all_skips_the_residual_policy_without_a_model(tmp_path: Path):
     pairs, notes = ev.resolve_policies(["all"], tmp_path / "missing")
     assert [label for label, _ in pairs] == list(ev.CLASSICAL_POLICIES)

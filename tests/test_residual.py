@@ -37,7 +37,10 @@ TINY = [
     "64",
     "--batch-size",
     "64",
+    "--selection",
+    "reward",
 ]
+"""A training run of a few hundred decisions (the family selection has its own test)."""
 
 
 def test_residual_env_is_registered_and_passes_sb3_checker():
@@ -280,3 +283,82 @@ def test_tensorboard_events_hold_the_validation_control_metrics(tmp_path):
     assert expected <= tags, f"missing {sorted(expected - tags)}"
     iae = [point.value for point in accumulator.Scalars("eval/iae_Nms")]
     assert iae and all(value > 0 for value in iae)
+
+
+def _tiny_step(level: int, duration: float = 0.03):
+    from dvsa_gym.scenarios import ReferenceSegment, Scenario
+
+    return Scenario(
+        f"tiny step at level {level}",
+        duration,
+        (ReferenceSegment("step", 0.005, value=1.0),),
+        initial_level=level,
+    )
+
+
+def _tiny_suite():
+    from agents.suites import EvalCase
+
+    return (
+        EvalCase("tiny step", _tiny_step(0), "step", nonidealities="realistic", seeds=(5, 6)),
+        EvalCase("tiny stiff", _tiny_step(3), "randomized", nonidealities="training", seeds=(7,)),
+    )
+
+
+def test_family_validator_scores_what_evaluate_scores():
+    from agents import make_controller
+    from agents.evaluation import run_case
+    from agents.validation import FamilyValidator
+
+    suite = _tiny_suite()
+    scores = FamilyValidator(ResidualConfig(base="drc-i"), suite).run_base()
+    for case in suite:
+        result = run_case(case, {"drc-i": make_controller("drc-i")})
+        iae = [np.sum(np.abs(e.torque - e.torque_ref)[1:]) * 1e-4 for e in result.episodes["drc-i"]]
+        assert scores.iae[case.family] == pytest.approx(np.mean(iae), rel=1e-6)
+    assert scores.terminated == 0 and scores.refused_switches == 0
+
+
+def test_deterministic_actor_is_exactly_sb3_predict():
+    import torch
+
+    from agents.residual import deterministic_actor
+
+    env = ResidualVecEnv(ResidualConfig(random_duration=0.01), 4, seed=0)
+    model = train.build_model(train.parse_args(["--n-envs", "4"]), env, tensorboard_log=None)
+    generator = torch.Generator().manual_seed(0)
+    with torch.no_grad():  # a policy that is not the zero-head start
+        for parameter in model.policy.parameters():
+            parameter += 0.5 * torch.randn(parameter.shape, generator=generator)
+    obs = np.random.default_rng(0).normal(0, 2, (64, len(FEATURE_NAMES))).astype(np.float32)
+    expected, _ = model.predict(obs, deterministic=True)
+    actual = deterministic_actor(model)(obs)
+    assert np.abs(actual).max() == 1.0 and np.abs(actual).min() < 1.0  # some clipped, some not
+    np.testing.assert_array_equal(actual, expected.reshape(-1).astype(np.float64))
+
+
+def test_family_selection_keeps_the_model_with_the_lowest_worst_family_ratio(tmp_path):
+    import torch
+    from stable_baselines3.common.logger import configure
+
+    from agents.training import FamilySelection
+    from agents.validation import FamilyValidator
+
+    env = ResidualVecEnv(ResidualConfig(random_duration=0.01), 2, seed=0)
+    model = train.build_model(train.parse_args(["--n-envs", "2"]), env, tensorboard_log=None)
+    model.set_logger(configure(None, []))
+    kept = tmp_path / "model.zip"
+    selection = FamilySelection(FamilyValidator(env.engine.config, _tiny_suite()), kept)
+    selection.init_callback(model)
+    selection.on_step()  # the untrained policy is the base controller: every ratio is 1
+    assert {k: selection.best["ratios"][k] for k in ("step", "randomized")} == {
+        "step": 1.0,
+        "randomized": 1.0,
+    }
+    assert kept.is_file() and selection.best_ratio == selection.best["ratios"]["worst"] >= 1.0
+    first = selection.best_ratio
+    kept.unlink()
+    with torch.no_grad():
+        model.policy.action_net.bias.fill_(1.0)  # a full positive residual: far worse
+    selection.on_step()
+    assert selection.best_ratio == first and not kept.exists()

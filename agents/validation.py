@@ -1,0 +1,140 @@
+"""Training-time validation on the benchmark's scenario families (docs/residual.md, "Model
+selection").
+
+:class:`FamilyValidator` runs a policy on every case of a suite (by default
+:func:`agents.suites.validation`: the benchmark's cases on other seeds) with the residual task's
+own batched engine: one :class:`agents.residual.ResidualEngine` per non-ideality preset and
+episode length, every case-seed pair one row, so the whole suite costs one 10 s rollout of a few
+rows and two 1 s rollouts of a few hundred. It scores
+the first episode of each row by its IAE and averages per family; :func:`selection_score`
+compares a policy's scores with the classical controllers'.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+from collections.abc import Callable, Sequence
+from dataclasses import dataclass
+
+import numpy as np
+
+from agents.evaluation import resolve_scenario
+from agents.residual import ResidualConfig, ResidualEngine
+from agents.suites import NOMINAL, EvalCase, validation
+
+Actor = Callable[[np.ndarray], np.ndarray]
+"""Agent observation (N, d) -> residual action (N,)."""
+
+
+@dataclass(frozen=True)
+class FamilyScores:
+    """Per-family results of one validation run.
+
+    Attributes:
+        iae: family -> mean IAE over its episodes [N m s].
+        episodes: family -> number of episodes.
+        refused_switches: total stiffness requests refused under load.
+        terminated: episodes ended at the deflection limit.
+    """
+
+    iae: dict[str, float]
+    episodes: dict[str, int]
+    refused_switches: int
+    terminated: int
+
+    @property
+    def mean_iae(self) -> float:
+        """Mean IAE over every episode of the suite [N m s]."""
+        return float(np.average(list(self.iae.values()), weights=list(self.episodes.values())))
+
+
+def selection_score(
+    scores: FamilyScores, base: FamilyScores, classical: dict[str, FamilyScores]
+) -> dict[str, float]:
+    """Eq. (RL5), the ratios model selection compares (docs/residual.md, "Model selection"):
+    the IAE ratio to the base in every family, and the mean IAE's ratio to the best classical
+    controller's (``best classical``); ``worst`` is the largest of them (lower is better)."""
+    ratios = {family: scores.iae[family] / base.iae[family] for family in base.iae}
+    ratios["best classical"] = scores.mean_iae / min(c.mean_iae for c in classical.values())
+    ratios["worst"] = max(ratios.values())
+    return ratios
+
+
+class FamilyValidator:
+    """Run residual policies of one :class:`ResidualConfig` on a fixed suite of cases.
+
+    Args:
+        config: the residual task the policies were trained for; its base controller runs
+            under the agent, as in training.
+        cases: nominal-plant cases (the controller's model is the plant's nominal one in every
+            benchmark case); default :func:`agents.suites.validation`.
+    """
+
+    def __init__(self, config: ResidualConfig, cases: Sequence[EvalCase] | None = None) -> None:
+        cases = tuple(validation() if cases is None else cases)
+        if not cases:
+            raise ValueError("FamilyValidator needs at least one case")
+        groups: dict[tuple[str, float], list[tuple[str, str, int]]] = {}
+        for case in cases:
+            if case.plant != NOMINAL:
+                raise ValueError(f"validation case {case.name!r} must use the nominal plant")
+            if not isinstance(case.nonidealities, str):
+                raise ValueError(f"validation case {case.name!r} needs a non-ideality preset name")
+            duration = resolve_scenario(case).duration  # short episodes do not wait for long
+            rows = groups.setdefault((case.nonidealities, duration), [])
+            rows += [(case.family, case.scenario, seed) for seed in case.seeds]
+        self.config = config
+        self.cases = cases
+        self.families = tuple(dict.fromkeys(case.family for case in cases))
+        self._groups = []
+        for (nonidealities, _), rows in groups.items():
+            task = dataclasses.replace(
+                config,
+                scenario=tuple(scenario for _, scenario, _ in rows),
+                nonidealities=nonidealities,
+            )
+            seeds = [seed for _, _, seed in rows]
+            engine = ResidualEngine(task, len(rows), seeds=seeds, fixed_seeds=True)
+            self._groups.append((engine, np.array([family for family, _, _ in rows])))
+
+    def run(self, actor: Actor) -> FamilyScores:
+        """Every case once with ``actor`` choosing the residual (a zero actor gives the base)."""
+        iae: dict[str, list[float]] = {family: [] for family in self.families}
+        refused = terminated = 0
+        for engine, families in self._groups:
+            n = engine.num_envs
+            first = np.full(n, np.nan)
+            obs = engine.reset()
+            while np.isnan(first).any():
+                obs, _, term, _, infos = engine.step(actor(obs))
+                for i, info in enumerate(infos):
+                    if "episode_metrics" in info and np.isnan(first[i]):
+                        metrics = info["episode_metrics"]
+                        first[i] = metrics["iae"]
+                        refused += int(metrics["refused_switches"])
+                        terminated += int(term[i])
+            for family, value in zip(families, first, strict=True):
+                iae[str(family)].append(float(value))
+        return FamilyScores(
+            iae={family: float(np.mean(values)) for family, values in iae.items()},
+            episodes={family: len(values) for family, values in iae.items()},
+            refused_switches=refused,
+            terminated=terminated,
+        )
+
+    def run_controller(self, name: str) -> FamilyScores:
+        """The classical controller ``name`` alone on the suite (a zero residual over it)."""
+        if name == self.config.base:
+            return self.run(zero_actor)
+        other = dataclasses.replace(self.config, base=name, switch_gate=False)
+        return FamilyValidator(other, self.cases).run(zero_actor)
+
+    def run_base(self) -> FamilyScores:
+        """The base controller alone (for ``base="none"``, DRC-I, the default base, as the
+        yardstick)."""
+        return self.run_controller("drc-i" if self.config.base == "none" else self.config.base)
+
+
+def zero_actor(obs: np.ndarray) -> np.ndarray:
+    """No residual: the base controller alone."""
+    return np.zeros(len(obs))
