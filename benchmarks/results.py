@@ -229,14 +229,16 @@ def residual_section(records: Sequence[Mapping], base: str) -> str:
 
 
 def learning_curves(path: Path) -> str:
-    """Plot validation reward and IAE from the TensorBoard logs of the shipped models."""
+    """Plot the validation reward and IAE (random episodes) and Eq. (RL5)'s S (suite
+    ``validation``) from the TensorBoard logs of the shipped models."""
     import matplotlib
 
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
     from tensorboard.backend.event_processing.event_accumulator import EventAccumulator
 
-    fig, axes = plt.subplots(1, 2, figsize=(10, 3.5))
+    tags = ("eval/mean_reward", "eval/iae_Nms", "validation/worst_iae_ratio")
+    fig, axes = plt.subplots(1, len(tags), figsize=(15, 3.5))
     notes = []
     for label, folder in LEARNED.items():
         config_file = folder / "config.json"
@@ -248,16 +250,23 @@ def learning_curves(path: Path) -> str:
         if events:
             acc = EventAccumulator(str(events[-1]))
             acc.Reload()
-            for ax, tag in zip(axes, ("eval/mean_reward", "eval/iae_Nms"), strict=True):
+            for ax, tag in zip(axes, tags, strict=True):
                 if tag in acc.Tags()["scalars"]:
                     points = acc.Scalars(tag)
                     ax.plot([p.step for p in points], [p.value for p in points], "o-", label=label)
-                    ax.set_title(f"validation: {tag}")
+                    ax.set_title(tag)
                     ax.set_xlabel("agent decisions")
+        selected = config.get("selected")
+        kept = (
+            f"; kept: the model at {selected['decisions']:,} decisions, "
+            f"Eq. (RL5) S = {selected['ratios']['worst']:.3f}"
+            if selected
+            else ""
+        )
         notes.append(
             f"`{label}`: {config.get('num_timesteps', 0):,} decisions in "
             f"{config.get('wall_time_s', float('nan')) / 60:.1f} min wall time "
-            f"({config.get('status')}), `{config.get('command')}`"
+            f"({config.get('status')}), `{config.get('command')}`{kept}"
         )
     for ax in axes:
         ax.grid(alpha=0.3)
