@@ -268,6 +268,8 @@ def learning_curves(path: Path) -> str:
             f"{config.get('wall_time_s', float('nan')) / 60:.1f} min wall time "
             f"({config.get('status')}), `{config.get('command')}`{kept}"
         )
+    axes[-1].set_yscale("log")  # S spans 1 (the residual) to hundreds (pure RL)
+    axes[-1].axhline(1.0, color="gray", linestyle="--", linewidth=1)  # S < 1: beats the classics
     for ax in axes:
         ax.grid(alpha=0.3)
         if ax.lines:
