@@ -301,7 +301,7 @@ def main(argv: list[str] | None = None) -> int:
     from stable_baselines3.common.callbacks import CallbackList
     from stable_baselines3.common.vec_env import VecMonitor
 
-    from agents.residual import ResidualVecEnv, save_config
+    from agents.residual import CONFIG_FILE, ResidualVecEnv, load_config, save_config
     from agents.training import (
         AtomicCheckpoint,
         ControlEvalCallback,
@@ -337,10 +337,13 @@ def main(argv: list[str] | None = None) -> int:
         },
         "command": " ".join(["python", "train.py", *(argv if argv is not None else sys.argv[1:])]),
     }
-    previous = out / "config.json"
     previous_best = None
-    if options["resume"] and previous.is_file():  # the kept model of the run being resumed
-        previous_best = json.loads(previous.read_text(encoding="utf-8")).get("selected")
+    if options["resume"] and (out / CONFIG_FILE).is_file():  # the run being resumed
+        try:
+            previous_best = load_config(out).get("selected")  # its kept model
+        except ValueError as error:
+            print(f"error: cannot resume into {str(out)!r}: {error}", file=sys.stderr)
+            return 2
     save_config(out, config, {**meta, "status": "training"})
 
     if options["resume"]:

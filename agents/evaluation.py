@@ -200,9 +200,7 @@ def resolve_scenario(case: EvalCase) -> Scenario:
 
     Raises ValueError listing the scenario choices, or FileNotFoundError for a missing file.
     """
-    scenario = case.scenario if isinstance(case.scenario, Scenario) else None
-    if scenario is None:
-        scenario = load_scenario(case.scenario)
+    scenario = load_scenario(case.scenario)
     scenario.validate_levels(case.plant.num_levels)
     return scenario
 

@@ -577,7 +577,7 @@ class ResidualPolicy:
     name: str = "residual"
 
     def __post_init__(self) -> None:
-        self._actor = deterministic_actor(self.model)
+        self._actors = {d: model_actor(self.model, d) for d in (True, False)}
         self.base = (
             None
             if self.config.base == "none"
@@ -633,11 +633,7 @@ class ResidualPolicy:
                 self.base,
                 self._applied.observed_lowpass,
             )
-            if deterministic:
-                act = self._actor(agent_obs)
-            else:
-                act, _ = self.model.predict(agent_obs, deterministic=False)
-                act = np.clip(np.asarray(act, dtype=np.float64).reshape(n), -1.0, 1.0)
+            act = self._actors[bool(deterministic)](agent_obs)
             self._action = np.where(decide, act, self._action)
         self._count += 1
         tau_max = self.params.motor_torque_limit
@@ -650,22 +646,23 @@ class ResidualPolicy:
         return action, state
 
 
-def deterministic_actor(model: Any) -> Callable[[np.ndarray], np.ndarray]:
-    """``obs (N, d) -> a (N,)``: the model's deterministic action, clipped to [-1, 1].
+def model_actor(model: Any, deterministic: bool = True) -> Callable[[np.ndarray], np.ndarray]:
+    """``obs (N, d) -> a (N,)``: the model's action, clipped to [-1, 1].
 
-    For PPO it is the same computation as ``model.predict(obs, deterministic=True)`` (the
-    Gaussian's mean, ``action_net`` of the actor's latent, then the clip), without SB3's
-    per-call overhead (about 0.4 ms, most of a 10 kHz rollout's time); other algorithms go
-    through ``model.predict``. ``tests/test_residual.py`` checks that the two agree exactly.
+    Deterministic for PPO, it is the same computation as ``model.predict(obs,
+    deterministic=True)`` (the Gaussian's mean, ``action_net`` of the actor's latent, then the
+    clip), without SB3's per-call overhead (about 0.4 ms, most of a 10 kHz rollout's time);
+    otherwise (other algorithms, or ``deterministic=False``: a sampled action) it goes through
+    ``model.predict``. ``tests/test_residual.py`` checks that the two agree exactly.
     """
     import torch
     from stable_baselines3.common.policies import ActorCriticPolicy
 
     policy = getattr(model, "policy", None)
-    if not isinstance(policy, ActorCriticPolicy):
+    if not (deterministic and isinstance(policy, ActorCriticPolicy)):
 
         def predict(obs: np.ndarray) -> np.ndarray:
-            act, _ = model.predict(obs, deterministic=True)
+            act, _ = model.predict(obs, deterministic=deterministic)
             return np.clip(np.asarray(act, dtype=np.float64).reshape(len(obs)), -1.0, 1.0)
 
         return predict

@@ -11,7 +11,7 @@ from stable_baselines3.common.callbacks import BaseCallback, EvalCallback
 
 from agents import CONTROLLER_NAMES
 from agents.evaluation import atomic_write
-from agents.residual import deterministic_actor
+from agents.residual import model_actor
 from agents.validation import FamilyScores, FamilyValidator, selection_score
 
 
@@ -161,9 +161,8 @@ class FamilySelection(BaseCallback):
         if not self.classical:  # the references, once: every classical controller alone
             run = self.validator.run_controller
             self.classical = {name: run(name) for name in CONTROLLER_NAMES}
-            base = self.validator.config.base
-            self.base = self.classical["drc-i" if base == "none" else base]
-        scores = self.validator.run(deterministic_actor(self.model))
+            self.base = self.classical[self.validator.base_name]
+        scores = self.validator.run(model_actor(self.model))
         ratios = selection_score(scores, self.base, self.classical)
         for name, ratio in ratios.items():
             self.logger.record(f"validation/{name.replace(' ', '_')}_iae_ratio", ratio)

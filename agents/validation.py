@@ -122,17 +122,23 @@ class FamilyValidator:
             terminated=terminated,
         )
 
+    @property
+    def base_name(self) -> str:
+        """The controller the ratios of Eq. (RL5) divide by: the base (for ``base="none"``,
+        DRC-I, the default base, as the yardstick)."""
+        return "drc-i" if self.config.base == "none" else self.config.base
+
     def run_controller(self, name: str) -> FamilyScores:
         """The classical controller ``name`` alone on the suite (a zero residual over it)."""
         if name == self.config.base:
             return self.run(zero_actor)
-        other = dataclasses.replace(self.config, base=name, switch_gate=False)
-        return FamilyValidator(other, self.cases).run(zero_actor)
+        return FamilyValidator(dataclasses.replace(self.config, base=name), self.cases).run(
+            zero_actor
+        )
 
     def run_base(self) -> FamilyScores:
-        """The base controller alone (for ``base="none"``, DRC-I, the default base, as the
-        yardstick)."""
-        return self.run_controller("drc-i" if self.config.base == "none" else self.config.base)
+        """:attr:`base_name` alone on the suite."""
+        return self.run_controller(self.base_name)
 
 
 def zero_actor(obs: np.ndarray) -> np.ndarray:

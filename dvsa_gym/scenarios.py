@@ -1109,13 +1109,16 @@ def scenario_names() -> list[str]:
 
 
 # ----------------------------------------------------------------------------------- files
-def load_scenario(name_or_path: str | os.PathLike) -> Scenario:
-    """A registered scenario by name, or the scenario stored in a ``.json`` file.
+def load_scenario(name_or_path: str | os.PathLike | Scenario) -> Scenario:
+    """A registered scenario by name, or the scenario stored in a ``.json`` file (a
+    :class:`Scenario` is returned as it is).
 
     Raises ValueError listing the choices for an unknown name, a ValueError for ``"random"``
     (a generator, see :func:`random_scenario`), a ValueError naming the file and the field for a
     malformed file, and FileNotFoundError for a path that does not exist.
     """
+    if isinstance(name_or_path, Scenario):
+        return name_or_path
     text = os.fspath(name_or_path)
     if text in SCENARIOS:
         return SCENARIOS[text]

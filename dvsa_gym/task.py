@@ -118,9 +118,9 @@ class Task:
                     f"scenario has {len(config.scenario)} entries (one per row), "
                     f"but num_envs is {num_envs}"
                 )
-            self._fixed_scenarios = [_resolve(s) for s in config.scenario]
+            self._fixed_scenarios = [load_scenario(s) for s in config.scenario]
         elif isinstance(config.scenario, Scenario) or config.scenario != "random":
-            self._fixed_scenarios = [_resolve(config.scenario)] * num_envs
+            self._fixed_scenarios = [load_scenario(config.scenario)] * num_envs
         for scenario in self._fixed_scenarios or ():
             scenario.validate_levels(self.params.num_levels)
         if not (config.random_duration > 0 and math.isfinite(config.random_duration)):
@@ -335,10 +335,6 @@ class Task:
 
     def scenario_of(self, row: int) -> Scenario:
         return self.scenarios[row]
-
-
-def _resolve(scenario: str | Scenario) -> Scenario:
-    return scenario if isinstance(scenario, Scenario) else load_scenario(scenario)
 
 
 def _placeholder() -> Scenario:

@@ -123,6 +123,8 @@ def test_interrupted_training_leaves_a_checkpoint_that_resume_continues(tmp_path
     assert train.main([*args, "--resume", str(out / "checkpoint.zip")]) == 0
     config = json.loads((out / "config.json").read_text())
     assert config["status"] == "finished" and config["num_timesteps"] >= 256
+    (out / "config.json").write_text("{not json")
+    assert train.main([*args, "--resume", str(out / "checkpoint.zip")]) == 2  # says which file
 
 
 def test_missing_corrupt_or_mismatched_model_is_refused(tmp_path):
@@ -319,10 +321,10 @@ def test_family_validator_scores_what_evaluate_scores():
     assert scores.terminated == 0 and scores.refused_switches == 0
 
 
-def test_deterministic_actor_is_exactly_sb3_predict():
+def test_model_actor_is_exactly_sb3_predict():
     import torch
 
-    from agents.residual import deterministic_actor
+    from agents.residual import model_actor
 
     env = ResidualVecEnv(ResidualConfig(random_duration=0.01), 4, seed=0)
     model = train.build_model(train.parse_args(["--n-envs", "4"]), env, tensorboard_log=None)
@@ -332,7 +334,7 @@ def test_deterministic_actor_is_exactly_sb3_predict():
             parameter += 0.5 * torch.randn(parameter.shape, generator=generator)
     obs = np.random.default_rng(0).normal(0, 2, (64, len(FEATURE_NAMES))).astype(np.float32)
     expected, _ = model.predict(obs, deterministic=True)
-    actual = deterministic_actor(model)(obs)
+    actual = model_actor(model)(obs)
     assert np.abs(actual).max() == 1.0 and np.abs(actual).min() < 1.0  # some clipped, some not
     np.testing.assert_array_equal(actual, expected.reshape(-1).astype(np.float64))
 

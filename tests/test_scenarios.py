@@ -543,3 +543,8 @@ def test_random_scenario_respects_levels_and_duration():
     assert random_scenario(rng, num_levels=1).stiffness == ()
     with pytest.raises(TypeError, match="Generator"):
         random_scenario(np.random.RandomState(0))
+
+
+def test_load_scenario_returns_a_scenario_object_as_it_is():
+    scenario = sc.load_scenario("step-2")
+    assert sc.load_scenario(scenario) is scenario
