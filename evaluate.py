@@ -23,7 +23,9 @@ from datetime import datetime, timezone
 from pathlib import Path
 
 from agents import evaluation as ev
-from agents import suites
+from agents import policies as pol
+from agents.evaluation import suites
+from dvsa_gym.files import write_json
 
 DEFAULT_OUT = Path("runs/evaluate")
 DEFAULT_SUITE = "benchmark"
@@ -41,10 +43,10 @@ def parse_args(argv: list[str] | None = None) -> argparse.Namespace:
     parser.add_argument(
         "--policy",
         nargs="+",
-        default=[ev.ALL_POLICIES],
+        default=[pol.ALL_POLICIES],
         metavar="POLICY",
-        help=f"one or more of {list(ev.POLICY_NAMES)} or the path of a trained model. 'all' = "
-        f"the classical controllers, plus 'residual' if {ev.DEFAULT_MODEL} exists",
+        help=f"one or more of {list(pol.POLICY_NAMES)} or the path of a trained model. 'all' = "
+        f"the classical controllers, plus 'residual' if {pol.DEFAULT_MODEL} exists",
     )
     parser.add_argument(
         "--scenario",
@@ -60,7 +62,8 @@ def parse_args(argv: list[str] | None = None) -> argparse.Namespace:
         action="append",
         default=[],
         metavar="NAME",
-        help=f"a named set of cases, one of {suites.suite_names()} (agents/suites.py); repeatable",
+        help=f"a named set of cases, one of {suites.suite_names()} "
+        "(agents/evaluation/suites.py); repeatable",
     )
     seeds = parser.add_mutually_exclusive_group()
     seeds.add_argument(
@@ -97,14 +100,14 @@ def parse_args(argv: list[str] | None = None) -> argparse.Namespace:
     parser.add_argument(
         "--model",
         type=Path,
-        default=ev.DEFAULT_MODEL,
+        default=pol.DEFAULT_MODEL,
         help="model of the policy 'residual'",
     )
     parser.add_argument(
         "--gains",
         type=Path,
         metavar="PATH",
-        help="gains file of the classical controllers (default: agents/gains.json)",
+        help="gains file of the classical controllers (default: agents/classical/gains.json)",
     )
     parser.add_argument(
         "--control-period",
@@ -162,10 +165,10 @@ def main(argv: list[str] | None = None) -> int:
         cases = build_cases(args)
         for case in cases:
             ev.resolve_scenario(case)
-        pairs, notes = ev.resolve_policies(args.policy, args.model)
+        pairs, notes = pol.resolve_policies(args.policy, args.model)
         for note in notes:
             console.print(f"[yellow]note:[/] {note}")
-        policies = ev.load_policies(
+        policies = pol.load_policies(
             pairs, control_period=args.control_period, gains_path=args.gains
         )
     except (ValueError, FileNotFoundError) as error:
@@ -215,7 +218,7 @@ def main(argv: list[str] | None = None) -> int:
             for case, w in zip(cases, walls, strict=True)
         ],
     }
-    ev.write_json(out / "config.json", config)
+    write_json(out / "config.json", config)
     written.append(out / "config.json")
 
     if len(cases) <= 12:

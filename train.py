@@ -4,7 +4,7 @@
     python train.py --base none --out models/pure-rl      # pure RL on the same task
     python train.py --resume models/residual/checkpoint.zip
 
-The agent's action is added to the base controller's motor command (agents/residual.py,
+The agent's action is added to the base controller's motor command (agents/residual/,
 Eq. RL1) and decided every ``--decision-period`` seconds; training uses seeded ``random``
 scenarios with per-episode ±30 % parameter randomization and the realistic non-idealities on
 (the ``training`` preset). A fixed validation suite (other seeds) feeds ``EvalCallback``, which
@@ -302,7 +302,7 @@ def main(argv: list[str] | None = None) -> int:
     from stable_baselines3.common.vec_env import VecMonitor
 
     from agents.residual import CONFIG_FILE, ResidualVecEnv, load_config, save_config
-    from agents.training import (
+    from agents.residual.training import (
         AtomicCheckpoint,
         ControlEvalCallback,
         CriticWarmup,
@@ -310,7 +310,7 @@ def main(argv: list[str] | None = None) -> int:
         SaveBestAtomic,
         save_atomic,
     )
-    from agents.validation import FamilyValidator
+    from agents.residual.validation import FamilyValidator
 
     torch.set_num_threads(1)
     out = Path(options["out"])

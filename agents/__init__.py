@@ -1,51 +1,25 @@
-"""Classical torque controllers for the DVSA, independent of Gymnasium.
+"""Agents for the DVSA torque task, in three packages whose dependencies point one way:
 
-:func:`make_controller` builds one by name with the designed gains of ``agents/gains.json``
-(regenerate with ``python -m agents.design``). Every controller has ``reset(num_envs)``,
-``act(obs) -> (motor torque [Nm], level request)`` and SB3's ``predict(obs, state,
-episode_start, deterministic)``; see :class:`agents.controller.Controller`.
+- :mod:`agents.classical`: the classical controllers (PID, gain-scheduled PID, DRC, DRC-I) and
+  their design tools; they know nothing of Gymnasium, SB3 or torch.
+- :mod:`agents.evaluation`: the evaluation harness (cases and suites, the episode runner,
+  metrics, records, tables, figures); it scores anything with SB3's ``predict()``.
+- :mod:`agents.residual`: the learned residual policy on top of a classical controller (its
+  task engine, Gymnasium and SB3 envs, training callbacks and model selection).
+
+:mod:`agents.policies` turns a policy name or a model path into a ``predict()`` object for the
+CLIs. :func:`make_controller` is re-exported here, where the docs name it.
 """
 
 from __future__ import annotations
 
-from pathlib import Path
-
-from agents.controller import Controller
-from agents.drc import DRC
-from agents.gain_scheduling import GainScheduledPID
-from agents.pid import PID
-from dvsa_gym.observation import ObservationLayout
-from dvsa_gym.params import DVSAParams
-
-CONTROLLER_NAMES = ("pid", "gs", "drc", "drc-i")
-"""Names accepted by :func:`make_controller`."""
-
-
-def make_controller(
-    name: str,
-    params: DVSAParams | None = None,
-    control_period: float = 1e-4,
-    layout: ObservationLayout | None = None,
-    gains_path: str | Path | None = None,
-) -> Controller:
-    """A controller with its designed gains.
-
-    Args:
-        name: ``"pid"`` (one PID gain set), ``"gs"`` (gain-scheduled PID), ``"drc"``
-            (Deterministic Robust Control) or ``"drc-i"`` (DRC with integral action).
-        params: nominal parameters (default: the ``paper`` preset).
-        control_period: T [s].
-        layout: observation index map (default: the env's default preview).
-        gains_path: gains file (default: ``agents/gains.json``).
-    """
-    params = params if params is not None else DVSAParams()
-    if name == "pid":
-        return PID.from_gains(params, control_period, layout, gains_path)
-    if name == "gs":
-        return GainScheduledPID.from_gains(params, control_period, layout, gains_path)
-    if name in ("drc", "drc-i"):
-        return DRC.from_gains(params, control_period, layout, gains_path, integral=name == "drc-i")
-    raise ValueError(f"unknown controller {name!r}; choose one of {list(CONTROLLER_NAMES)}")
-
+from agents.classical import (
+    CONTROLLER_NAMES,
+    DRC,
+    PID,
+    Controller,
+    GainScheduledPID,
+    make_controller,
+)
 
 __all__ = ["CONTROLLER_NAMES", "Controller", "DRC", "GainScheduledPID", "PID", "make_controller"]

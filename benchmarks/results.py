@@ -9,7 +9,8 @@ table with the learned policies, and the learning curves.
 benchmark, and reuses the stored classical benchmark and mismatch records (the classical
 controllers are deterministic for a given seed, so rerunning them reproduces the same records).
 
-It runs the evaluator (agents/evaluation.py) on the suites of agents/suites.py, writes the raw
+It runs the evaluator (agents/evaluation/) on the suites of agents/evaluation/suites.py, writes the
+raw
 records to docs/results/*.json (+ CSV), the figures to docs/figures/ and the text to
 docs/results.md, every file atomically. Nothing in docs/results.md is typed by hand.
 """
@@ -28,15 +29,15 @@ import numpy as np
 
 from agents import make_controller
 from agents.evaluation import (
-    atomic_write_text,
     evaluate,
     markdown_table,
     plot_application,
     plot_step_responses,
     write_records,
 )
+from agents.evaluation.suites import benchmark, mismatch, paper
 from agents.residual import load_policy
-from agents.suites import benchmark, mismatch, paper
+from dvsa_gym.files import atomic_write_text
 
 ROOT = Path(__file__).resolve().parents[1]
 DOCS = ROOT / "docs"

@@ -1,8 +1,8 @@
 """dvsa-gym: torque control of a Discrete Variable Stiffness Actuator.
 
-``import dvsa_gym`` registers ``DVSA-Torque-v0`` (single env and native vector env) and
-``DVSA-TorqueResidual-v0`` (a residual policy's task on top of a classical controller, in
-``agents.residual``).
+``import dvsa_gym`` registers ``DVSA-Torque-v0`` (single env and native vector env). The env
+package knows nothing of the agents; the residual policy's task, ``DVSA-TorqueResidual-v0``, is
+registered by ``agents.residual``, which builds on it.
 """
 
 from gymnasium.envs.registration import register
@@ -15,11 +15,6 @@ register(
     id="DVSA-Torque-v0",
     entry_point="dvsa_gym.env:DVSATorqueEnv",
     vector_entry_point="dvsa_gym.vector_env:DVSATorqueVectorEnv",
-)
-
-register(
-    id="DVSA-TorqueResidual-v0",
-    entry_point="agents.residual:DVSATorqueResidualEnv",
 )
 
 __all__ = ["DVSAParams", "NonIdealities", "__version__"]

@@ -16,12 +16,12 @@ import numpy as np
 import pytest
 
 from agents import CONTROLLER_NAMES, make_controller
-from agents.controller import SWITCH, TRACK
-from agents.drc import DRC, UncertaintySet, theta_bounds
-from agents.pid import PID, PIDGains
-from agents.prefilter import SETTLING_FACTOR, ReferencePrefilter
-from agents.rollout import simulate, step_metrics
-from agents.verification import mismatch_plants
+from agents.classical.controller import SWITCH, TRACK
+from agents.classical.drc import DRC, UncertaintySet, theta_bounds
+from agents.classical.pid import PID, PIDGains
+from agents.classical.prefilter import SETTLING_FACTOR, ReferencePrefilter
+from agents.classical.rollout import simulate, step_metrics
+from agents.classical.verification import mismatch_plants
 from dvsa_gym import dynamics
 from dvsa_gym.observation import ObservationLayout
 from dvsa_gym.params import DVSAParams, NonIdealities

@@ -17,8 +17,10 @@ import numpy as np
 import pytest
 
 from agents import evaluation as ev
-from agents import suites
-from agents.gains import GAINS_PATH
+from agents import policies as pol
+from agents.classical.gains import GAINS_PATH
+from agents.evaluation import suites
+from dvsa_gym import files
 from dvsa_gym.params import DVSAParams
 from dvsa_gym.scenarios import ReferenceSegment, Scenario, ScenarioBatch, load_scenario
 
@@ -30,7 +32,8 @@ _spec.loader.exec_module(evaluate)
 
 DT = 1e-4
 NEEDS_GAINS = pytest.mark.skipif(
-    not GAINS_PATH.exists(), reason=f"no designed gains at {GAINS_PATH} (python -m agents.design)"
+    not GAINS_PATH.exists(),
+    reason=f"no designed gains at {GAINS_PATH} (python -m agents.classical.design)",
 )
 
 
@@ -238,7 +241,7 @@ def test_atomic_write_leaves_no_partial_file(tmp_path: Path):
         raise KeyboardInterrupt
 
     with pytest.raises(KeyboardInterrupt):
-        ev.atomic_write(target, fail)
+        files.atomic_write(target, fail)
     assert target.read_text() == "old"
     assert [p.name for p in tmp_path.iterdir()] == ["records.json"]
 
@@ -283,8 +286,8 @@ def test_validation_suite_is_the_benchmark_four_times_over_on_other_seeds():
 
 
 def test_all_skips_the_residual_policy_without_a_model(tmp_path: Path):
-    pairs, notes = ev.resolve_policies(["all"], tmp_path / "missing")
-    assert [label for label, _ in pairs] == list(ev.CLASSICAL_POLICIES)
+    pairs, notes = pol.resolve_policies(["all"], tmp_path / "missing")
+    assert [label for label, _ in pairs] == list(pol.CLASSICAL_POLICIES)
     assert notes and "residual" in notes[0]
 
 

@@ -102,7 +102,7 @@ def test_train_writes_model_config_and_tensorboard_logs(tmp_path):
 
 
 def test_interrupted_training_leaves_a_checkpoint_that_resume_continues(tmp_path, monkeypatch):
-    import agents.training as training
+    import agents.residual.training as training
 
     out = tmp_path / "model"
     original = training.AtomicCheckpoint._on_step
@@ -187,7 +187,7 @@ class _PhaseModel:
 @pytest.mark.parametrize("gate", [True, False])
 def test_residual_holds_its_pre_switch_value_while_the_supervisor_switches(gate):
     from agents import make_controller
-    from agents.controller import SWITCH
+    from agents.classical.controller import SWITCH
     from agents.residual import ResidualPolicy
     from dvsa_gym.params import DVSAParams
     from dvsa_gym.scenarios import ReferenceSegment, Scenario, StiffnessRequest
@@ -224,7 +224,7 @@ def test_residual_holds_its_pre_switch_value_while_the_supervisor_switches(gate)
 def test_highpass_lets_a_steady_residual_decay_and_freezes_during_a_switch():
     from types import SimpleNamespace
 
-    from agents.controller import SWITCH, TRACK
+    from agents.classical.controller import SWITCH, TRACK
     from agents.residual import AppliedResidual
 
     config = ResidualConfig(switch_gate=True, residual_highpass=0.01)  # tau_h = 100 periods
@@ -299,7 +299,7 @@ def _tiny_step(level: int, duration: float = 0.03):
 
 
 def _tiny_suite():
-    from agents.suites import EvalCase
+    from agents.evaluation.suites import EvalCase
 
     return (
         EvalCase("tiny step", _tiny_step(0), "step", nonidealities="realistic", seeds=(5, 6)),
@@ -310,7 +310,7 @@ def _tiny_suite():
 def test_family_validator_scores_what_evaluate_scores():
     from agents import make_controller
     from agents.evaluation import run_case
-    from agents.validation import FamilyValidator
+    from agents.residual.validation import FamilyValidator
 
     suite = _tiny_suite()
     scores = FamilyValidator(ResidualConfig(base="drc-i"), suite).run_base()
@@ -343,8 +343,8 @@ def test_family_selection_keeps_the_model_with_the_lowest_worst_family_ratio(tmp
     import torch
     from stable_baselines3.common.logger import configure
 
-    from agents.training import FamilySelection
-    from agents.validation import FamilyValidator
+    from agents.residual.training import FamilySelection
+    from agents.residual.validation import FamilyValidator
 
     env = ResidualVecEnv(ResidualConfig(random_duration=0.01), 2, seed=0)
     model = train.build_model(train.parse_args(["--n-envs", "2"]), env, tensorboard_log=None)

@@ -383,7 +383,7 @@ def test_save_scenario_is_atomic(tmp_path, monkeypatch):
     def fail(*args):
         raise OSError("disk full")
 
-    monkeypatch.setattr(sc.os, "replace", fail)
+    monkeypatch.setattr(os, "replace", fail)
     with pytest.raises(OSError, match="disk full"):
         save_scenario(SCENARIOS["step-2"], path)
     assert load_scenario(path) == SCENARIOS["step-1"]  # the old file is intact

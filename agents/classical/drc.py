@@ -55,8 +55,8 @@ from dataclasses import asdict, dataclass
 
 import numpy as np
 
-from agents.controller import Controller, Signals
-from agents.gains import load_gains
+from agents.classical.controller import Controller, Signals
+from agents.classical.gains import load_gains
 from dvsa_gym import dynamics
 from dvsa_gym.observation import ObservationLayout
 from dvsa_gym.params import DVSAParams
@@ -201,7 +201,8 @@ class DRC(Controller):
         path: str | None = None,
         integral: bool = False,
     ) -> DRC:
-        """The controller with the designed gains of ``agents/gains.json`` (or ``path``)."""
+        """The controller with the designed gains of ``agents/classical/gains.json`` (or
+        ``path``)."""
         entry = load_gains(path, params, control_period)["drc-i" if integral else "drc"]
         gains = [DRCGains(**g) for g in entry["levels"]]
         uncertainty = UncertaintySet(**entry["uncertainty"])

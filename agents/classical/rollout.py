@@ -1,6 +1,6 @@
 """Run a controller on the bare model (no Gymnasium) and score step responses.
 
-:func:`simulate` closes the loop between a :class:`agents.controller.Controller` and a
+:func:`simulate` closes the loop between a :class:`agents.classical.controller.Controller` and a
 :class:`dvsa_gym.simulator.Simulator` exactly as the env does (the observation is built by
 :func:`dvsa_gym.observation.observe` from the sensor readings, the reference and its preview, the
 levels and the switch progress), for N rows at once. :func:`step_metrics` measures overshoot,
@@ -14,7 +14,7 @@ from dataclasses import dataclass, fields
 
 import numpy as np
 
-from agents.controller import Controller
+from agents.classical.controller import Controller
 from dvsa_gym.observation import observe
 from dvsa_gym.simulator import Measurement, Simulator
 

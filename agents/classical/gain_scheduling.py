@@ -1,9 +1,11 @@
 """Gain-scheduled PID (paper Sec. 4.1, Eqs. 7-8): one PID gain set per stiffness level.
 
-The law is Eq. (C2) of :mod:`agents.pid` with gains {K_pn, K_in, K_dn} and prefilter bandwidth
+The law is Eq. (C2) of :mod:`agents.classical.pid` with gains {K_pn, K_in, K_dn} and prefilter
+bandwidth
 omega_fn of level n. The scheduling variable is the nominal stiffness K^ of the current level,
 or of the current stage during a switch; between levels every gain is interpolated linearly in
-log K (:func:`agents.controller.schedule`), which at a level gives exactly that level's set.
+log K (:func:`agents.classical.controller.schedule`), which at a level gives exactly that level's
+set.
 
 Bumpless transfer: the integral term I is kept in motor-torque units [Nm], so a change of K_i
 never changes the output, and the proportional and derivative terms change only with the error,
@@ -16,8 +18,8 @@ from collections.abc import Sequence
 
 import numpy as np
 
-from agents.gains import load_gains
-from agents.pid import PID, PIDGains
+from agents.classical.gains import load_gains
+from agents.classical.pid import PID, PIDGains
 from dvsa_gym.observation import ObservationLayout
 from dvsa_gym.params import DVSAParams
 
@@ -62,7 +64,8 @@ class GainScheduledPID(PID):
         layout: ObservationLayout | None = None,
         path: str | None = None,
     ) -> GainScheduledPID:
-        """The controller with the designed gains of ``agents/gains.json`` (or ``path``)."""
+        """The controller with the designed gains of ``agents/classical/gains.json`` (or
+        ``path``)."""
         entry = load_gains(path, params, control_period)["gs"]
         gains = [PIDGains(**g) for g in entry["levels"]]
         return cls(params, control_period, gains, layout)

@@ -9,10 +9,10 @@ from typing import Any
 import numpy as np
 from stable_baselines3.common.callbacks import BaseCallback, EvalCallback
 
-from agents import CONTROLLER_NAMES
-from agents.evaluation import atomic_write
-from agents.residual import model_actor
-from agents.validation import FamilyScores, FamilyValidator, selection_score
+from agents.classical import CONTROLLER_NAMES
+from agents.residual.policy import model_actor
+from agents.residual.validation import FamilyScores, FamilyValidator, selection_score
+from dvsa_gym.files import atomic_write
 
 
 def save_atomic(model, path: str | Path) -> None:
@@ -126,10 +126,11 @@ class ControlEvalCallback(EvalCallback):
 
 class FamilySelection(BaseCallback):
     """``callback_after_eval`` of :class:`EvalCallback`: run the model on the validation suite
-    (:class:`agents.validation.FamilyValidator`: the benchmark's families on other seeds), log
+    (:class:`agents.residual.validation.FamilyValidator`: the benchmark's families on other
+    seeds), log
     its IAE ratio to the base controller per family and its mean IAE's ratio to the best
     classical controller's, and keep the model whose worst ratio is lowest
-    (:func:`agents.validation.selection_score`; docs/residual.md, "Model selection").
+    (:func:`agents.residual.validation.selection_score`; docs/residual.md, "Model selection").
 
     Args:
         validator: the suite, built for the training task.

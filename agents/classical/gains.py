@@ -1,4 +1,5 @@
-"""The designed controller gains: ``agents/gains.json``, written by ``python -m agents.design``.
+"""The designed controller gains: ``agents/classical/gains.json``, written by ``python -m
+agents.classical.design``.
 
 The file records, beside each controller's gains, the parameters and control period they were
 designed for, the design settings and the step-response metrics they achieved. Controllers load
@@ -20,7 +21,7 @@ from dvsa_gym.params import DVSAParams
 
 GAINS_PATH = Path(__file__).with_name("gains.json")
 """Default location of the designed gains."""
-REGENERATE = "python -m agents.design"
+REGENERATE = "python -m agents.classical.design"
 """The command that regenerates :data:`GAINS_PATH`."""
 
 

@@ -1,4 +1,5 @@
-"""Design the controller gains and write ``agents/gains.json``: ``python -m agents.design``.
+"""Design the controller gains and write ``agents/classical/gains.json``: ``python -m
+agents.classical.design``.
 
 Procedure (docs/controllers.md, "Gain design"), reproducible from a seed:
 
@@ -25,7 +26,7 @@ Procedure (docs/controllers.md, "Gain design"), reproducible from a seed:
    population x plants), so the whole design takes about a minute on two cores. ``pid`` has one
    gain set scored by the sum of its costs over the four levels; ``gs``, ``drc`` and ``drc-i``
    have one set per level.
-5. Verification (:mod:`agents.verification`): nominal, realistic, mismatch and fixed-gain
+5. Verification (:mod:`agents.classical.verification`): nominal, realistic, mismatch and fixed-gain
    checks; their metrics go into the file under ``"checks"`` and are printed as tables.
 """
 
@@ -41,13 +42,13 @@ from pathlib import Path
 
 import numpy as np
 
-from agents.controller import Controller
-from agents.drc import DRC, DRCGains, UncertaintySet, design_epsilon
-from agents.gain_scheduling import GainScheduledPID
-from agents.gains import GAINS_PATH, REGENERATE, params_record
-from agents.pid import PID, PIDGains
-from agents.rollout import StepMetrics, simulate, step_metrics
-from agents.verification import gains_table, mismatch_plants, run_checks, tables
+from agents.classical.controller import Controller
+from agents.classical.drc import DRC, DRCGains, UncertaintySet, design_epsilon
+from agents.classical.gain_scheduling import GainScheduledPID
+from agents.classical.gains import GAINS_PATH, REGENERATE, params_record
+from agents.classical.pid import PID, PIDGains
+from agents.classical.rollout import StepMetrics, simulate, step_metrics
+from agents.classical.verification import gains_table, mismatch_plants, run_checks, tables
 from dvsa_gym.params import DVSAParams, NonIdealities
 from dvsa_gym.simulator import Simulator
 
@@ -366,10 +367,10 @@ def design(
 def parse_args(argv: list[str] | None = None) -> argparse.Namespace:
     defaults = DesignConfig()
     parser = argparse.ArgumentParser(
-        prog="python -m agents.design",
+        prog="python -m agents.classical.design",
         description="Design PID, gain-scheduled PID, DRC and DRC-I gains (1 Nm step at every "
         "level on the nominal model: ideal, with the one-period delay, with sensor noise; "
-        "drc-i also on +/-30 % mismatch plants), check them and write agents/gains.json.",
+        "drc-i also on +/-30 % mismatch plants), check them and write agents/classical/gains.json.",
     )
     parser.add_argument(
         "--output",

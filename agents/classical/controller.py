@@ -4,7 +4,7 @@ supervisor, the reference prefilter and SB3's ``predict()``.
 Controllers know nothing of Gymnasium. They read the env's flat observation through
 :class:`dvsa_gym.observation.ObservationLayout` and the *nominal* :class:`DVSAParams` only (never
 the simulator's true state or ``info``), and run unchanged on the bare model
-(:func:`agents.rollout.simulate`), on the env, or inside a wrapper.
+(:func:`agents.classical.rollout.simulate`), on the env, or inside a wrapper.
 
 Stiffness switching (docs/controllers.md, "Unloading before a switch"). Each row is in one of
 three phases:
@@ -32,7 +32,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from agents.prefilter import ReferencePrefilter
+from agents.classical.prefilter import ReferencePrefilter
 from dvsa_gym.observation import ObservationLayout
 from dvsa_gym.params import DVSAParams
 

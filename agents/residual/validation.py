@@ -2,7 +2,8 @@
 selection").
 
 :class:`FamilyValidator` runs a policy on every case of a suite (by default
-:func:`agents.suites.validation`: the benchmark's cases on other seeds) with the residual task's
+:func:`agents.evaluation.suites.validation`: the benchmark's cases on other seeds) with the
+residual task's
 own batched engine: one :class:`agents.residual.ResidualEngine` per non-ideality preset and
 episode length, every case-seed pair one row, so the whole suite costs one 10 s rollout of a few
 rows and two 1 s rollouts of a few hundred. It scores
@@ -18,9 +19,10 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from agents.evaluation import resolve_scenario
-from agents.residual import ResidualConfig, ResidualEngine
-from agents.suites import NOMINAL, EvalCase, validation
+from agents.evaluation.cases import resolve_scenario
+from agents.evaluation.suites import NOMINAL, EvalCase, validation
+from agents.residual.config import ResidualConfig
+from agents.residual.engine import ResidualEngine
 
 Actor = Callable[[np.ndarray], np.ndarray]
 """Agent observation (N, d) -> residual action (N,)."""
@@ -67,7 +69,7 @@ class FamilyValidator:
         config: the residual task the policies were trained for; its base controller runs
             under the agent, as in training.
         cases: nominal-plant cases (the controller's model is the plant's nominal one in every
-            benchmark case); default :func:`agents.suites.validation`.
+            benchmark case); default :func:`agents.evaluation.suites.validation`.
     """
 
     def __init__(self, config: ResidualConfig, cases: Sequence[EvalCase] | None = None) -> None:

@@ -24,8 +24,8 @@ from dataclasses import asdict, dataclass
 
 import numpy as np
 
-from agents.controller import Controller, Signals
-from agents.gains import load_gains
+from agents.classical.controller import Controller, Signals
+from agents.classical.gains import load_gains
 from dvsa_gym.observation import ObservationLayout
 from dvsa_gym.params import DVSAParams
 
@@ -33,7 +33,7 @@ from dvsa_gym.params import DVSAParams
 @dataclass(frozen=True)
 class PIDGains:
     """One PID gain set of Eq. (C2); each field a float, or an (N,) array to run N candidate
-    designs as N rows (used by :mod:`agents.design`)."""
+    designs as N rows (used by :mod:`agents.classical.design`)."""
 
     kp: float | np.ndarray
     """K_p [-], motor torque per joint-torque error."""
@@ -56,7 +56,7 @@ class PID(Controller):
     Args:
         params: nominal parameters.
         control_period: T [s].
-        gains: the gain set; :meth:`from_gains` reads it from ``agents/gains.json``.
+        gains: the gain set; :meth:`from_gains` reads it from ``agents/classical/gains.json``.
         layout: observation index map.
     """
 
@@ -80,7 +80,8 @@ class PID(Controller):
         layout: ObservationLayout | None = None,
         path: str | None = None,
     ) -> PID:
-        """The controller with the designed gains of ``agents/gains.json`` (or ``path``)."""
+        """The controller with the designed gains of ``agents/classical/gains.json`` (or
+        ``path``)."""
         entry = load_gains(path, params, control_period)["pid"]
         return cls(params, control_period, PIDGains(**entry["gains"]), layout)
 

@@ -1,7 +1,9 @@
 """Verification of the designed gains: the numbers of docs/controllers.md.
 
-``python -m agents.verification`` reruns every check on the gains in ``agents/gains.json`` and
-prints the tables; ``python -m agents.design`` runs the same checks after a design and stores
+``python -m agents.classical.verification`` reruns every check on the gains in
+``agents/classical/gains.json`` and
+prints the tables; ``python -m agents.classical.design`` runs the same checks after a design and
+stores
 them in the file under ``"checks"``. All checks are 1 Nm steps from rest at t = 0, one row per
 stiffness level:
 
@@ -22,9 +24,9 @@ from pathlib import Path
 
 import numpy as np
 
-from agents.gains import GAINS_PATH
-from agents.pid import PID, PIDGains
-from agents.rollout import StepMetrics, simulate, step_metrics
+from agents.classical.gains import GAINS_PATH
+from agents.classical.pid import PID, PIDGains
+from agents.classical.rollout import StepMetrics, simulate, step_metrics
 from dvsa_gym.params import DVSAParams, NonIdealities
 from dvsa_gym.simulator import Simulator
 
@@ -60,7 +62,7 @@ def check_controller(
     name: str, params: DVSAParams, control_period: float, path: Path | None = None
 ) -> dict:
     """Nominal, realistic and mismatch step metrics of one designed controller."""
-    from agents import make_controller
+    from agents.classical import make_controller
 
     L = params.num_levels
     dt = control_period
@@ -209,7 +211,7 @@ def gains_table(data: dict) -> str:
 
 def main(argv: list[str] | None = None) -> None:
     parser = argparse.ArgumentParser(
-        prog="python -m agents.verification",
+        prog="python -m agents.classical.verification",
         description="Rerun the verification checks on the designed gains and print the tables.",
     )
     parser.add_argument(

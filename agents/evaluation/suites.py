@@ -46,7 +46,7 @@ MISMATCH_FIELDS = {
 """Paper symbol -> :class:`DVSAParams` field of the parameters the ``mismatch`` suite scales."""
 MISMATCH_FACTORS = (0.7, 1.3)
 """Plant/nominal ratios of the ``mismatch`` suite: the +/-30 % of the paper's uncertainty set,
-the same bound the DRC design assumes (agents/drc.py, ``UncertaintySet.fraction``)."""
+the same bound the DRC design assumes (agents/classical/drc.py, ``UncertaintySet.fraction``)."""
 
 RANDOMIZED_SEEDS = tuple(range(8))
 """Seeds of the +/-30 % randomized-parameter cases: 8 plant draws per scenario."""

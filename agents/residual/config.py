@@ -1,0 +1,127 @@
+"""The residual task's configuration, and the model folder's ``config.json`` that records it."""
+
+from __future__ import annotations
+
+import dataclasses
+import json
+import math
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+from agents.classical import CONTROLLER_NAMES
+from agents.residual.features import feature_names
+from dvsa_gym.files import atomic_write_text
+from dvsa_gym.task import TaskConfig
+
+BASES = (*CONTROLLER_NAMES, "none")
+"""Base controllers a residual can sit on; ``none`` is pure RL on the same task."""
+
+CONFIG_FILE = "config.json"
+MODEL_FILE = "model.zip"
+
+
+@dataclass(frozen=True)
+class ResidualConfig:
+    """Everything that defines the residual task; saved next to a trained model.
+
+    Attributes:
+        base: base controller name (``drc-i``, ``drc``, ``gs``, ``pid``) or ``none``.
+        residual_scale: s of Eq. (RL1), fraction of the motor torque limit; ``none`` uses 1.
+        residual_penalty: c_a of Eq. (RL3), the weight of -c_a a^2 in the agent's reward.
+        switch_gate: while the base supervisor is in its SWITCH phase, the applied residual
+            of Eq. (RL1) stays at its value from before the switch (the flexure is being
+            reconfigured and the beam must stay undeflected); off by default.
+        residual_highpass: tau_h [s] of Eq. (RL4), the high-pass on the residual; 0 = off.
+        decision_period: seconds between agent decisions, a multiple of the control period.
+        scenario, nonidealities, control_period, random_duration: the task (TaskConfig).
+    """
+
+    base: str = "drc-i"
+    residual_scale: float = 0.2
+    residual_penalty: float = 0.0
+    switch_gate: bool = False
+    residual_highpass: float = 0.0
+    decision_period: float = 1e-4
+    scenario: str = "random"
+    nonidealities: str = "training"
+    control_period: float = 1e-4
+    random_duration: float = 2.0
+
+    def __post_init__(self) -> None:
+        if self.base not in BASES:
+            raise ValueError(f"base must be one of {list(BASES)}, got {self.base!r}")
+        if not isinstance(self.switch_gate, bool):
+            raise ValueError(f"switch_gate must be True or False, got {self.switch_gate!r}")
+        if not (math.isfinite(self.residual_penalty) and self.residual_penalty >= 0.0):
+            raise ValueError(f"residual_penalty must be >= 0, got {self.residual_penalty!r}")
+        tau_h = self.residual_highpass
+        if not (math.isfinite(tau_h) and (tau_h == 0.0 or tau_h >= self.control_period)):
+            raise ValueError(
+                f"residual_highpass must be 0 (off) or >= control_period "
+                f"({self.control_period!r} s), got {tau_h!r}"
+            )
+        if not (0.0 < self.residual_scale <= 1.0):
+            raise ValueError(f"residual_scale must be in (0, 1], got {self.residual_scale!r}")
+        k = self.decision_period / self.control_period
+        if not (k >= 1 and math.isclose(k, round(k), rel_tol=1e-9)):
+            raise ValueError(
+                f"decision_period ({self.decision_period!r} s) must be a positive multiple of "
+                f"control_period ({self.control_period!r} s)"
+            )
+
+    @property
+    def substeps(self) -> int:
+        """Control periods per agent decision."""
+        return round(self.decision_period / self.control_period)
+
+    @property
+    def scale(self) -> float:
+        """Effective s of Eq. (RL1)."""
+        return 1.0 if self.base == "none" else self.residual_scale
+
+    def task_config(self) -> TaskConfig:
+        return TaskConfig(
+            scenario=self.scenario,
+            nonidealities=self.nonidealities,
+            control_period=self.control_period,
+            random_duration=self.random_duration,
+        )
+
+    def env_signature(self) -> dict[str, Any]:
+        """The fields a model depends on: a model is refused for any other signature."""
+        return {
+            "base": self.base,
+            "residual_scale": self.residual_scale,
+            "switch_gate": self.switch_gate,
+            "residual_highpass": self.residual_highpass,
+            "decision_period": self.decision_period,
+            "control_period": self.control_period,
+            "observation": feature_names(self),
+        }
+
+
+def save_config(directory: Path, config: ResidualConfig, extra: dict[str, Any]) -> None:
+    """Write ``config.json`` atomically: the residual task, its signature and run metadata."""
+    data = {"residual": dataclasses.asdict(config), "signature": config.env_signature(), **extra}
+    atomic_write_text(directory / CONFIG_FILE, json.dumps(data, indent=2, default=str) + "\n")
+
+
+def load_config(directory: str | Path) -> dict[str, Any]:
+    """Read and check ``config.json`` of a model folder; ValueError names what is wrong."""
+    directory = Path(directory)
+    path = directory / CONFIG_FILE if directory.is_dir() else directory.parent / CONFIG_FILE
+    if not path.is_file():
+        raise ValueError(f"model config {str(path)!r} does not exist (expected next to the model)")
+    try:
+        data = json.loads(path.read_text(encoding="utf-8"))
+        config = ResidualConfig(**data["residual"])
+    except (json.JSONDecodeError, KeyError, TypeError, ValueError) as error:
+        raise ValueError(f"model config {str(path)!r} is corrupt: {error}") from None
+    if data.get("signature") != json.loads(json.dumps(config.env_signature())):
+        raise ValueError(
+            f"model config {str(path)!r} was written for another env configuration: "
+            f"{data.get('signature')} != {config.env_signature()}"
+        )
+    data["config"] = config
+    return data

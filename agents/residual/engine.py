@@ -1,0 +1,176 @@
+"""The residual task engine: N residual-control episodes of the native task stepped together.
+
+It is the single source of the residual task; the Gymnasium env, the SB3 VecEnv and the
+validator all drive it.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+from typing import Any
+
+import numpy as np
+from gymnasium.utils import seeding
+
+from agents.classical import make_controller
+from agents.residual.config import ResidualConfig
+from agents.residual.features import features
+from agents.residual.shaping import AppliedResidual
+from dvsa_gym.task import Task
+
+
+class ResidualEngine:
+    """N residual-control episodes stepped together (the single source of the residual task).
+
+    Args:
+        config: the residual task.
+        num_envs: N.
+        seeds: optional fixed seeds: with ``fixed_seeds`` every :meth:`reset` reseeds row i with
+            ``seeds[i]`` (a fixed validation suite), else only the first reset does.
+    """
+
+    render_mode: str | None = None
+    """No rendering (read by SB3's ``VecEnv.get_attr``)."""
+
+    def __init__(
+        self,
+        config: ResidualConfig,
+        num_envs: int,
+        seeds: Sequence[int] | None = None,
+        fixed_seeds: bool = False,
+    ) -> None:
+        self.config = config
+        self.num_envs = num_envs
+        self.task = Task(config.task_config(), num_envs)
+        self.params = self.task.params
+        self.layout = self.task.layout
+        self.base = (
+            None
+            if config.base == "none"
+            else make_controller(config.base, self.params, config.control_period, self.layout)
+        )
+        self._seeds = list(seeds) if seeds is not None else None
+        self._fixed_seeds = fixed_seeds
+        self._rngs = [seeding.np_random(None)[0] for _ in range(num_envs)]
+        self.obs = np.zeros((num_envs, self.layout.size))
+        self.base_command = np.zeros(num_envs)
+        self.base_level = np.zeros(num_envs, dtype=np.intp)
+        self.previous_action = np.zeros(num_envs)
+        self.applied = AppliedResidual(config, num_envs)
+        self._episode_stats = self._zero_stats(num_envs)
+
+    @staticmethod
+    def _zero_stats(n: int) -> dict[str, np.ndarray]:
+        return {
+            "return": np.zeros(n),
+            "iae": np.zeros(n),
+            "max_abs_error": np.zeros(n),
+            "refused_switches": np.zeros(n),
+            "steps": np.zeros(n, dtype=np.int64),
+        }
+
+    def seed(self, seeds: Sequence[int]) -> None:
+        self._rngs = [seeding.np_random(int(s))[0] for s in seeds]
+
+    def reset(self) -> np.ndarray:
+        if self._seeds is not None and (self._fixed_seeds or not hasattr(self, "_was_reset")):
+            self.seed(self._seeds)
+        self._was_reset = True
+        self.task.reset(self._rngs)
+        if self.base is not None:
+            self.base.reset(self.num_envs)
+        self.previous_action[:] = 0.0
+        self.applied.reset_rows()
+        self._episode_stats = self._zero_stats(self.num_envs)
+        self.obs = self.task.observation(self._rngs)
+        self._plan_base()
+        return self.agent_observation()
+
+    def _plan_base(self) -> None:
+        """Base controller's command for the next control period (it runs once per period)."""
+        if self.base is None:
+            self.base_command = np.zeros(self.num_envs)
+            self.base_level = np.rint(self.obs[:, self.layout.requested_level]).astype(np.intp)
+        else:
+            self.base_command, self.base_level = self.base.act(self.obs)
+
+    def agent_observation(self) -> np.ndarray:
+        return features(
+            self.obs,
+            self.base_command,
+            self.previous_action,
+            self.params,
+            self.layout,
+            self.base,
+            self.applied.observed_lowpass,
+        )
+
+    def step(
+        self, action: np.ndarray
+    ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, list[dict[str, Any]]]:
+        """One agent decision: ``substeps`` control periods with the residual held.
+
+        Returns (agent obs, mean reward over the decision, terminated, truncated, infos); rows
+        that ended are reset, their last observation is in ``infos[i]["terminal_observation"]``.
+        """
+        action = np.asarray(action, dtype=np.float64).reshape(self.num_envs)
+        if not np.isfinite(action).all():
+            raise ValueError(f"residual action must be finite, got {action}")
+        action = np.clip(action, -1.0, 1.0)
+        cfg, p = self.config, self.params
+        tau_s = cfg.scale * p.motor_torque_limit
+        n = self.num_envs
+        total = np.zeros(n)
+        alive = np.ones(n, dtype=bool)
+        terminated = np.zeros(n, dtype=bool)
+        truncated = np.zeros(n, dtype=bool)
+        dt = cfg.control_period
+        stats = self._episode_stats
+        for _ in range(cfg.substeps):
+            u = self.base_command + tau_s * self.applied(action, self.base)  # Eq. (RL1)
+            reward, term, trunc = self.task.step(u / p.motor_torque_limit, self.base_level)
+            error = np.abs(self.task.sim.torque - self.task.torque_reference()[:, 0])
+            total += np.where(alive, reward, 0.0)
+            stats["iae"] += np.where(alive, error * dt, 0.0)
+            stats["max_abs_error"] = np.where(
+                alive, np.maximum(stats["max_abs_error"], error), stats["max_abs_error"]
+            )
+            stats["refused_switches"] += alive & self.task.sim.switch_blocked
+            stats["steps"] += alive
+            terminated |= term & alive
+            truncated |= trunc & alive & ~term
+            alive &= ~(term | trunc)
+            self.obs = self.task.observation(self._rngs)
+            self._plan_base()
+        mean_reward = total / cfg.substeps - cfg.residual_penalty * action**2  # Eq. (RL3)
+        stats["return"] += mean_reward
+        self.previous_action = action
+        done = terminated | truncated
+        infos: list[dict[str, Any]] = [{} for _ in range(n)]
+        if done.any():
+            final = self.agent_observation()
+            for i in np.flatnonzero(done):
+                infos[i]["terminal_observation"] = final[i]
+                infos[i]["TimeLimit.truncated"] = bool(truncated[i])
+                infos[i]["episode_metrics"] = {k: float(v[i]) for k, v in stats.items()}
+                infos[i]["episode"] = {
+                    "r": float(stats["return"][i]),
+                    "l": int(stats["steps"][i] // cfg.substeps),
+                }
+            self._reset_rows(done)
+        return self.agent_observation(), mean_reward, terminated, truncated, infos
+
+    def _reset_rows(self, mask: np.ndarray) -> None:
+        if self._seeds is not None and self._fixed_seeds:
+            for i in np.flatnonzero(mask):
+                self._rngs[i] = seeding.np_random(int(self._seeds[i]))[0]
+        self.task.reset(self._rngs, mask)
+        if self.base is not None:
+            self.base.reset_rows(mask)
+        self.previous_action[mask] = 0.0
+        self.applied.reset_rows(mask)
+        for value in self._episode_stats.values():
+            value[mask] = 0
+        fresh = self.task.observation(self._rngs)
+        self.obs = np.where(mask[:, None], fresh, self.obs)
+        self._plan_base()

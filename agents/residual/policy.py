@@ -1,0 +1,170 @@
+"""A trained residual model with its base controller, as a ``predict()`` policy; loading it."""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Callable
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from agents.classical import make_controller
+from agents.residual.config import MODEL_FILE, ResidualConfig, load_config
+from agents.residual.env import observation_space
+from agents.residual.features import features
+from agents.residual.shaping import AppliedResidual
+from dvsa_gym.observation import ObservationLayout
+from dvsa_gym.params import DVSAParams
+
+
+@dataclass
+class ResidualPolicy:
+    """A trained residual model plus its base controller, as a ``predict()`` policy on the
+    native env's observation (N, 13) -> Dict action; it reproduces the training-time decision
+    rate (the residual is held for ``substeps`` calls)."""
+
+    model: Any
+    config: ResidualConfig
+    params: DVSAParams
+    layout: ObservationLayout = field(default_factory=ObservationLayout)
+    name: str = "residual"
+
+    def __post_init__(self) -> None:
+        self._actors = {d: model_actor(self.model, d) for d in (True, False)}
+        self.base = (
+            None
+            if self.config.base == "none"
+            else make_controller(
+                self.config.base, self.params, self.config.control_period, self.layout
+            )
+        )
+        self.reset(1)
+
+    @property
+    def unload_events(self) -> np.ndarray | None:
+        """The base controller's unload counter (N,), None for pure RL."""
+        return None if self.base is None else self.base.unload_events
+
+    def reset(self, num_envs: int) -> None:
+        self.num_envs = num_envs
+        self._count = np.zeros(num_envs, dtype=np.int64)
+        self._action = np.zeros(num_envs)
+        self._applied = AppliedResidual(self.config, num_envs)
+        if self.base is not None:
+            self.base.reset(num_envs)
+
+    def predict(self, observation, state=None, episode_start=None, deterministic=True):
+        obs = np.asarray(observation, dtype=np.float64)
+        single = obs.ndim == 1
+        obs = obs[None] if single else obs
+        n = obs.shape[0]
+        if n != self.num_envs:
+            self.reset(n)
+        if episode_start is not None:
+            start = np.asarray(episode_start, dtype=bool).reshape(n)
+            if start.any():
+                self._count[start] = 0
+                self._action[start] = 0.0
+                self._applied.reset_rows(start)
+                if self.base is not None:
+                    self.base.reset_rows(start)
+        if not np.isfinite(obs).all():
+            raise ValueError("observation must be finite")
+        if self.base is None:
+            u_base = np.zeros(n)
+            level = np.rint(obs[:, self.layout.requested_level]).astype(np.int64)
+        else:
+            u_base, level = self.base.act(obs)
+        decide = self._count % self.config.substeps == 0
+        if decide.any():
+            agent_obs = features(
+                obs,
+                u_base,
+                self._action,
+                self.params,
+                self.layout,
+                self.base,
+                self._applied.observed_lowpass,
+            )
+            act = self._actors[bool(deterministic)](agent_obs)
+            self._action = np.where(decide, act, self._action)
+        self._count += 1
+        tau_max = self.params.motor_torque_limit
+        applied = self._applied(self._action, self.base)
+        u = u_base + self.config.scale * tau_max * applied  # Eq. (RL1)
+        motor = np.clip(u / tau_max, -1.0, 1.0).astype(np.float32)[:, None]
+        action = {"motor": motor, "stiffness": level.astype(np.int64)}
+        if single:
+            action = {"motor": motor[0], "stiffness": action["stiffness"][0]}
+        return action, state
+
+
+def model_actor(model: Any, deterministic: bool = True) -> Callable[[np.ndarray], np.ndarray]:
+    """``obs (N, d) -> a (N,)``: the model's action, clipped to [-1, 1].
+
+    Deterministic for PPO, it is the same computation as ``model.predict(obs,
+    deterministic=True)`` (the Gaussian's mean, ``action_net`` of the actor's latent, then the
+    clip), without SB3's per-call overhead (about 0.4 ms, most of a 10 kHz rollout's time);
+    otherwise (other algorithms, or ``deterministic=False``: a sampled action) it goes through
+    ``model.predict``. ``tests/test_residual.py`` checks that the two agree exactly.
+    """
+    import torch
+    from stable_baselines3.common.policies import ActorCriticPolicy
+
+    policy = getattr(model, "policy", None)
+    if not (deterministic and isinstance(policy, ActorCriticPolicy)):
+
+        def predict(obs: np.ndarray) -> np.ndarray:
+            act, _ = model.predict(obs, deterministic=deterministic)
+            return np.clip(np.asarray(act, dtype=np.float64).reshape(len(obs)), -1.0, 1.0)
+
+        return predict
+
+    def forward(obs: np.ndarray) -> np.ndarray:
+        with torch.no_grad():
+            tensor = torch.as_tensor(obs, dtype=torch.float32)
+            features = policy.extract_features(tensor, policy.pi_features_extractor)
+            mean = policy.action_net(policy.mlp_extractor.forward_actor(features))
+        act = np.clip(mean.numpy().reshape(len(obs)), -1.0, 1.0)
+        return act.astype(np.float64)
+
+    return forward
+
+
+def load_policy(
+    path: str | Path, params: DVSAParams | None = None, control_period: float = 1e-4
+) -> ResidualPolicy:
+    """Load a trained residual model folder (``model.zip`` + ``config.json``).
+
+    Raises ValueError if the folder or file is missing, corrupt, or was trained for another
+    env configuration (control period, base, residual scale, observation).
+    """
+    from stable_baselines3 import PPO, SAC
+
+    path = Path(path)
+    model_file = path / MODEL_FILE if path.is_dir() else path
+    if not model_file.is_file():
+        raise ValueError(f"model file {str(model_file)!r} does not exist")
+    data = load_config(model_file.parent)
+    config: ResidualConfig = data["config"]
+    if not math.isclose(config.control_period, control_period):
+        raise ValueError(
+            f"model {str(model_file)!r} was trained at control_period {config.control_period} s, "
+            f"the env runs at {control_period} s"
+        )
+    algo = {"PPO": PPO, "SAC": SAC}.get(str(data.get("algo", "PPO")).upper())
+    if algo is None:
+        raise ValueError(f"model config names unknown algo {data.get('algo')!r}")
+    try:
+        model = algo.load(model_file, device="cpu")
+    except Exception as error:  # zip/pickle/torch errors: report as a corrupt file
+        raise ValueError(f"model file {str(model_file)!r} is corrupt: {error}") from None
+    expected = observation_space(config).shape
+    if model.observation_space.shape != expected:
+        raise ValueError(
+            f"model {str(model_file)!r} expects observations of shape "
+            f"{model.observation_space.shape}, the residual env gives {expected}"
+        )
+    return ResidualPolicy(model, config, params if params is not None else DVSAParams())

@@ -1,0 +1,59 @@
+"""The applied residual a_applied of Eq. (RL1) and its two optional shapers (docs/residual.md):
+the switch gate and the high-pass of Eq. (RL4)."""
+
+from __future__ import annotations
+
+from typing import Any
+
+import numpy as np
+
+from agents.classical.controller import SWITCH
+from agents.residual.config import ResidualConfig
+
+
+class AppliedResidual:
+    """a_applied of Eq. (RL1) for N rows, with its two shapers (docs/residual.md):
+
+    - the switch gate (``switch_gate``): where the base supervisor is in SWITCH, a_applied
+      keeps its value from the period before;
+    - the high-pass (``residual_highpass`` tau_h > 0), Eq. (RL4): a_applied = a - m, with m the
+      first-order low-pass of a, m <- m + (T / tau_h) (a - m), so a steady residual decays to
+      zero instead of fighting the base controller's integral action (m is frozen in SWITCH).
+    """
+
+    def __init__(self, config: ResidualConfig, num_envs: int) -> None:
+        self.config = config
+        self.value = np.zeros(num_envs)
+        """a_applied in the last control period."""
+        self.lowpass = np.zeros(num_envs)
+        """m of Eq. (RL4)."""
+
+    @property
+    def observed_lowpass(self) -> np.ndarray | None:
+        """m as the agent sees it (Eq. RL2's 26th entry), None with the high-pass off."""
+        return self.lowpass if self.config.residual_highpass > 0 else None
+
+    def reset_rows(self, mask: np.ndarray | None = None) -> None:
+        if mask is None:
+            self.value[:] = 0.0
+            self.lowpass[:] = 0.0
+        else:
+            self.value[mask] = 0.0
+            self.lowpass[mask] = 0.0
+
+    def __call__(self, action: np.ndarray, base: Any) -> np.ndarray:
+        """a_applied for this control period, given the agent's held ``action`` (N,)."""
+        cfg = self.config
+        hold = (
+            base.phase == SWITCH
+            if base is not None and cfg.switch_gate
+            else np.zeros(action.shape, dtype=bool)
+        )
+        shaped = action
+        if cfg.residual_highpass > 0.0:
+            shaped = action - self.lowpass  # Eq. (RL4)
+            step = cfg.control_period / cfg.residual_highpass
+            moved = self.lowpass + step * (action - self.lowpass)
+            self.lowpass = np.where(hold, self.lowpass, moved)
+        self.value = np.where(hold, self.value, shaped)
+        return self.value

@@ -1,0 +1,408 @@
+"""Scenarios evaluated for N environments at once: :class:`ScenarioBatch` compiles each row's
+reference to pieces of Eq. (S5) and samples references, requests, contact and disturbances."""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Sequence
+
+import numpy as np
+
+from dvsa_gym.scenarios.schema import Scenario
+
+_TWO_PI = 2.0 * math.pi
+_NUM_COEFFICIENTS = 6
+"""(a_0, a_1, A, b_0, b_1, b_2) of Eq. (S5)."""
+
+
+def _pieces(scenario: Scenario) -> list[tuple[float, ...]]:
+    """Compile the reference of one scenario to pieces of Eq. (S5), in time order.
+
+    Each piece is (t_start, a_0, a_1, A, b_0, b_1, b_2) and holds from t_start until the next
+    piece starts. A ramp or chirp that ends before the next segment starts gets a second,
+    constant piece from t_0 + D on (``to``, resp. ``offset``), so no piece needs a clip or a gate.
+    The coefficients of Eq. (S5), in absolute time, follow from Eqs. (S2)-(S4) with tau = t - t_0:
+
+    - ramp:  a_1 = (to - start) / D, a_0 = start - a_1 t_0;
+    - sine:  a_0 = offset, b_1 = 2 pi f, b_0 = phi - b_1 t_0;
+    - chirp: a_0 = offset, b_2 = pi (f_1 - f_0) / D, b_1 = 2 pi f_0 - 2 b_2 t_0,
+      b_0 = b_2 t_0^2 - 2 pi f_0 t_0.
+    """
+    pieces: list[tuple[float, ...]] = []
+    current = (0.0,) * _NUM_COEFFICIENTS  # the zero reference before the first segment
+    segments = scenario.reference
+    for j, segment in enumerate(segments):
+        t0 = segment.t
+        t_next = segments[j + 1].t if j + 1 < len(segments) else math.inf
+        tail = None
+        if segment.kind == "step":
+            piece = (segment.value, 0.0, 0.0, 0.0, 0.0, 0.0)
+        elif segment.kind == "ramp":
+            start = _eq_s5(t0, *current) if segment.start is None else segment.start
+            slope = (segment.to - start) / segment.duration
+            piece = (start - slope * t0, slope, 0.0, 0.0, 0.0, 0.0)
+            tail = (segment.to, 0.0, 0.0, 0.0, 0.0, 0.0)
+        elif segment.kind == "sine":
+            omega = _TWO_PI * segment.frequency
+            piece = (segment.offset, 0.0, segment.amplitude, segment.phase - omega * t0, omega, 0.0)
+        else:
+            b2 = math.pi * (segment.f1 - segment.f0) / segment.duration
+            omega = _TWO_PI * segment.f0
+            b1 = omega - 2.0 * b2 * t0
+            piece = (segment.offset, 0.0, segment.amplitude, b2 * t0 * t0 - omega * t0, b1, b2)
+            tail = (segment.offset, 0.0, 0.0, 0.0, 0.0, 0.0)
+        pieces.append((t0, *piece))
+        current = piece
+        if tail is not None and t0 + segment.duration < t_next:
+            pieces.append((t0 + segment.duration, *tail))
+            current = tail
+    return pieces
+
+
+def _eq_s5(t: float, a0: float, a1: float, A: float, b0: float, b1: float, b2: float) -> float:
+    """Eq. (S5) of one piece at one time t [s]."""
+    return a0 + a1 * t + A * math.sin(b0 + t * (b1 + b2 * t))
+
+
+class ScenarioBatch:
+    """N scenarios, one per environment, compiled to padded NumPy arrays and evaluated together.
+
+    The reference of every row is compiled to pieces of Eq. (S5) (see :func:`_pieces`). A query
+    at times t (N, k) first finds, per row, the piece at its earliest time and how many piece
+    starts its times straddle. Rows that straddle none (most of them, for a short chunk of time)
+    take their six coefficients as one per-row constant; the others count piece starts <= t
+    element-wise (one comparison per straddled start) and gather the coefficients. The slope and
+    wave terms are computed only for the rows that have them, so a batch of steps costs a copy.
+    The per-step schedules (stiffness requests, contact events, disturbances) loop over their few
+    columns with (N,) operations and return at once when no row has any.
+    Rows are replaced with :meth:`set` (partial reset of a vector env).
+
+    Args:
+        scenarios: one scenario per row, N >= 1.
+    """
+
+    def __init__(self, scenarios: Sequence[Scenario]) -> None:
+        scenarios = list(scenarios)
+        if not scenarios:
+            raise ValueError("ScenarioBatch needs at least one scenario, got 0")
+        n = len(scenarios)
+        self.num_envs = n
+        """N, the number of rows."""
+        self.duration = np.zeros(n)
+        """Episode length of each row [s], (N,)."""
+        self.initial_level = np.zeros(n, dtype=np.int64)
+        """Stiffness level at reset of each row, (N,)."""
+        self.initial_contact = np.zeros(n, dtype=bool)
+        """Contact state at reset of each row, (N,)."""
+        self._rows = np.arange(n)
+        self._scenarios: list[Scenario] = list(scenarios)
+        self._widths = (0, 0, 0, 0, 0)
+        self._allocate(self._widths)
+        self.set(self._rows, scenarios)
+
+    # ------------------------------------------------------------------ storage
+    def _allocate(self, widths: tuple[int, int, int, int, int]) -> None:
+        """(Re)allocate the padded arrays with these widths (pieces, requests, contact events,
+        motor-side and load-side disturbances); :meth:`set` then writes every row."""
+        n = self.num_envs
+        pieces, requests, events, motor, load = widths
+        self._widths = widths
+        # Piece starts (P + 1, N), padded with inf; the extra inf row is "no next start".
+        self._piece_start = np.full((pieces + 1, n), math.inf)
+        # Coefficients (6, N, P + 1) of Eq. (S5); column 0 is the zero reference before the
+        # first piece, so the piece index is the number of starts <= t.
+        self._coefficients = np.zeros((_NUM_COEFFICIENTS, n, pieces + 1))
+        self._row_base = self._rows * (pieces + 1)
+        # Per-step schedules are stored column-major, (width, N), for contiguous (N,) columns.
+        self._request_t = np.full((requests, n), math.inf)
+        self._request_level = np.zeros((requests, n), dtype=np.int64)
+        self._event_t = np.full((events, n), math.inf)
+        self._event_on = np.zeros((events, n), dtype=bool)
+        # Disturbances per side as A sin(omega t + phase) on [start, end); a step has omega = 0
+        # and phase = pi/2 (sin = 1 exactly). Padding: start = end = 0, never active.
+        self._disturbance = {
+            side: {
+                name: np.zeros((width, n))
+                for name in ("start", "end", "amplitude", "omega", "phase")
+            }
+            for side, width in (("motor", motor), ("load", load))
+        }
+
+    def set(self, rows: np.ndarray | Sequence[int], scenarios: Sequence[Scenario]) -> None:
+        """Replace the scenarios of ``rows`` (int indices, or a boolean mask of length N).
+
+        Reallocates (and recompiles every row) when a new scenario needs wider arrays.
+        """
+        rows = np.asarray(rows)
+        if rows.dtype == bool:
+            if rows.shape != (self.num_envs,):
+                raise ValueError(f"a row mask must have shape ({self.num_envs},), got {rows.shape}")
+            rows = np.flatnonzero(rows)
+        rows = rows.astype(np.intp).reshape(-1)
+        scenarios = list(scenarios)
+        if len(rows) != len(scenarios):
+            raise ValueError(
+                f"set() needs one scenario per row, got {len(rows)} rows and "
+                f"{len(scenarios)} scenarios"
+            )
+        if len(rows) and (rows.min() < 0 or rows.max() >= self.num_envs):
+            raise ValueError(f"rows must be in [0, {self.num_envs - 1}], got {rows}")
+        for scenario in scenarios:
+            if not isinstance(scenario, Scenario):
+                raise TypeError(f"ScenarioBatch holds Scenario objects, got {scenario!r}")
+        for row, scenario in zip(rows, scenarios, strict=True):
+            self._scenarios[row] = scenario
+        compiled = {int(row): _pieces(self._scenarios[row]) for row in rows}
+        needed = (
+            max(len(pieces) for pieces in compiled.values()) if compiled else 0,
+            max([len(s.stiffness) for s in scenarios], default=0),
+            max([len(s.contact) for s in scenarios], default=0),
+            max([sum(d.side == "motor" for d in s.disturbances) for s in scenarios], default=0),
+            max([sum(d.side == "load" for d in s.disturbances) for s in scenarios], default=0),
+        )
+        if any(w > c for w, c in zip(needed, self._widths, strict=True)):
+            self._allocate(tuple(max(w, c) for w, c in zip(needed, self._widths, strict=True)))
+            compiled = {row: _pieces(s) for row, s in enumerate(self._scenarios)}
+        for row, pieces in compiled.items():
+            self._write_row(row, self._scenarios[row], pieces)
+        self._update_flags()
+
+    def _write_row(self, row: int, scenario: Scenario, pieces: list[tuple[float, ...]]) -> None:
+        self.duration[row] = scenario.duration
+        self.initial_level[row] = scenario.initial_level
+        self.initial_contact[row] = scenario.initial_contact
+
+        p = len(pieces)
+        self._piece_start[:, row] = math.inf
+        self._coefficients[:, row] = 0.0
+        if p:
+            table = np.array(pieces, dtype=float)
+            self._piece_start[:p, row] = table[:, 0]
+            self._coefficients[:, row, 1 : p + 1] = table[:, 1:].T
+
+        r = len(scenario.stiffness)
+        self._request_t[:, row] = math.inf
+        self._request_t[:r, row] = [request.t for request in scenario.stiffness]
+        self._request_level[:r, row] = [request.level for request in scenario.stiffness]
+
+        e = len(scenario.contact)
+        self._event_t[:, row] = math.inf
+        self._event_t[:e, row] = [event.t for event in scenario.contact]
+        self._event_on[:e, row] = [event.on for event in scenario.contact]
+
+        for side, arrays in self._disturbance.items():
+            for array in arrays.values():
+                array[:, row] = 0.0
+            own = [d for d in scenario.disturbances if d.side == side]
+            for j, d in enumerate(own):
+                sine = d.kind == "sine"
+                omega = _TWO_PI * d.frequency if sine else 0.0
+                arrays["start"][j, row] = d.t
+                arrays["end"][j, row] = d.t + d.duration
+                arrays["amplitude"][j, row] = d.amplitude if sine else d.value
+                arrays["omega"][j, row] = omega
+                arrays["phase"][j, row] = d.phase - omega * d.t if sine else math.pi / 2.0
+
+    def _update_flags(self) -> None:
+        """Which rows use which terms of Eq. (S5), and which schedule columns are in use."""
+        c = self._coefficients
+        self._flat = [c[i].reshape(-1) for i in range(_NUM_COEFFICIENTS)]
+        self._requests_in_use = int(np.isfinite(self._request_t).any(axis=1).sum())
+        self._events_in_use = int(np.isfinite(self._event_t).any(axis=1).sum())
+        self._disturbance_columns = {}
+        for side, arrays in self._disturbance.items():
+            used = (arrays["end"] > arrays["start"]).any(axis=1)
+            sine = (arrays["omega"] != 0.0).any(axis=1)
+            self._disturbance_columns[side] = [
+                (j, bool(sine[j])) for j in range(len(used)) if used[j]
+            ]
+
+    # ------------------------------------------------------------------ queries
+    @property
+    def scenarios(self) -> tuple[Scenario, ...]:
+        """The scenario of each row."""
+        return tuple(self._scenarios)
+
+    def __len__(self) -> int:
+        return self.num_envs
+
+    def _times(self, t: np.ndarray, ndim: tuple[int, ...]) -> np.ndarray:
+        t = np.asarray(t, dtype=float)
+        if t.ndim not in ndim or t.shape[0] != self.num_envs:
+            shapes = " or ".join(["(N,)", "(N, k)"][d - 1] for d in ndim)
+            raise ValueError(f"t must have shape {shapes} with N = {self.num_envs}, got {t.shape}")
+        return t
+
+    def reference(self, t: np.ndarray) -> np.ndarray:
+        """Torque reference r(t) [Nm], same shape as ``t`` ((N,) or (N, k)).
+
+        Row i is evaluated at the times ``t[i]`` with its own scenario, Eqs. (S1)-(S4): 0 before
+        the first segment, each segment until the next one starts.
+        """
+        t = self._times(t, (1, 2))
+        return self.reference_rows(None, t)
+
+    def reference_rows(self, subset: np.ndarray | None, t: np.ndarray) -> np.ndarray:
+        """As :meth:`reference` for the rows ``subset`` (int indices; None = all rows) only:
+        ``t`` has shape (len(subset),) or (len(subset), k). Used for partial window refills."""
+        t = np.asarray(t, dtype=float)
+        n = self.num_envs if subset is None else len(subset)
+        if t.ndim not in (1, 2) or t.shape[0] != n:
+            raise ValueError(f"t must have shape ({n},) or ({n}, k), got {t.shape}")
+        shape = t.shape
+        t = t.reshape(n, -1)
+        starts = self._piece_start if subset is None else self._piece_start[:, subset]
+        row_base = self._row_base if subset is None else self._row_base[subset]
+        earliest, latest = (t[:, 0], t[:, 0]) if t.shape[1] == 1 else (t.min(1), t.max(1))
+        first = (starts <= earliest).sum(axis=0)
+        straddled = (starts <= latest).sum(axis=0) - first
+        # Which terms of Eq. (S5) the pieces that each row's times reach use.
+        base = row_base + first
+        slope = np.zeros(n, dtype=bool)
+        wave = np.zeros(n, dtype=bool)
+        sweep = np.zeros(n, dtype=bool)
+        _, a1, A, _, _, b2 = self._flat
+        for q in range(int(straddled.max()) + 1):
+            piece = base + np.minimum(q, straddled)
+            slope |= a1[piece] != 0.0
+            wave |= A[piece] != 0.0
+            sweep |= b2[piece] != 0.0
+        # Evaluate each group of rows (in one piece or straddling; with or without a wave)
+        # with only the terms it needs.
+        out = None
+        for steady in (True, False):
+            for with_wave in (False, True):
+                rows = np.flatnonzero(((straddled == 0) == steady) & (wave == with_wave))
+                if rows.size == 0:
+                    continue
+                everything = rows.size == n
+                t_rows = t if everything else t[rows]
+                index = base[rows, None]
+                if not steady:
+                    index = index + self._count_straddled(t_rows, starts, first, straddled, rows)
+                value = self._evaluate(
+                    t_rows,
+                    index,
+                    slope=bool(slope[rows].any()),
+                    wave=with_wave,
+                    sweep=bool(sweep[rows].any()),
+                )
+                if everything:
+                    return value.reshape(shape)
+                if out is None:
+                    out = np.empty(t.shape)
+                out[rows] = value
+        return out.reshape(shape)
+
+    @staticmethod
+    def _count_straddled(
+        t: np.ndarray, starts: np.ndarray, first: np.ndarray, straddled: np.ndarray, rows
+    ) -> np.ndarray:
+        """Number of the straddled piece starts <= t, for the times ``t`` (n, k) of ``rows``."""
+        count = np.zeros(t.shape, dtype=np.int8)
+        first, straddled = first[rows], straddled[rows]
+        no_start = starts.shape[0] - 1  # the inf row
+        for q in range(int(straddled.max())):
+            start = starts[np.where(q < straddled, first + q, no_start), rows]
+            count += (t >= start[:, None]).view(np.int8)
+        return count
+
+    def _evaluate(
+        self, t: np.ndarray, index: np.ndarray, slope: bool, wave: bool, sweep: bool
+    ) -> np.ndarray:
+        """Eq. (S5) at times ``t`` (n, k), with the pieces at the flat ``index`` ((n, 1): one
+        piece per row, or (n, k)); the slope, wave and sweep terms only if asked for."""
+        a0, a1, A, b0, b1, b2 = self._flat
+        if wave:  # A sin(b_0 + b_1 t + b_2 t^2)
+            if sweep:
+                out = b2[index] * t
+                out += b1[index]
+                out *= t
+            else:
+                out = b1[index] * t
+            out += b0[index]
+            np.sin(out, out=out)
+            out *= A[index]
+            out += a0[index]
+        else:
+            out = np.empty(t.shape)
+            out[...] = a0[index]
+        if slope:
+            out += a1[index] * t
+        return out
+
+    def requested_level(self, t: np.ndarray) -> np.ndarray:
+        """Requested stiffness level of each row at ``t`` (N,): that of the last request with
+        t_request <= t, else ``initial_level``. Integers, (N,)."""
+        t = self._times(t, (1,))
+        level = self.initial_level.copy()
+        for j in range(self._requests_in_use):  # requests are in time order
+            np.copyto(level, self._request_level[j], where=t >= self._request_t[j])
+        return level
+
+    def contact(self, t: np.ndarray) -> np.ndarray:
+        """Contact state of each row at ``t`` (N,): that of the last event with t_event <= t,
+        else ``initial_contact``. Booleans, (N,)."""
+        t = self._times(t, (1,))
+        on = self.initial_contact.copy()
+        for j in range(self._events_in_use):  # events are in time order
+            np.copyto(on, self._event_on[j], where=t >= self._event_t[j])
+        return on
+
+    def disturbance(self, t: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """(d_m, d_l) [Nm] at ``t`` (N,): the sums of the motor-side and the load-side
+        disturbances active at t (t_0 <= t < t_0 + duration), Eqs. (S6)-(S7). Two (N,) arrays."""
+        t = self._times(t, (1,))
+        out = []
+        for side in ("motor", "load"):
+            arrays = self._disturbance[side]
+            total = np.zeros(self.num_envs)
+            for j, sine in self._disturbance_columns[side]:
+                active = (t >= arrays["start"][j]) & (t < arrays["end"][j])
+                if sine:
+                    value = arrays["omega"][j] * t
+                    value += arrays["phase"][j]
+                    np.sin(value, out=value)
+                    value *= arrays["amplitude"][j]
+                else:
+                    value = arrays["amplitude"][j]
+                total += value * active
+            out.append(total)
+        return out[0], out[1]
+
+    def schedules_rows(
+        self, subset: np.ndarray, t: np.ndarray
+    ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+        """(d_m, d_l, requested_level, contact) of the rows ``subset`` at times ``t``
+        (len(subset), k): the per-step schedules of :meth:`disturbance`, :meth:`requested_level`
+        and :meth:`contact`, sampled for a window of steps at once (same rules)."""
+        subset = np.asarray(subset, dtype=np.intp)
+        t = np.asarray(t, dtype=float)
+        if t.ndim != 2 or t.shape[0] != subset.size:
+            raise ValueError(f"t must have shape ({subset.size}, k), got {t.shape}")
+        level = np.repeat(self.initial_level[subset, None], t.shape[1], axis=1)
+        for j in range(self._requests_in_use):
+            np.copyto(
+                level,
+                self._request_level[j, subset, None],
+                where=t >= self._request_t[j, subset, None],
+            )
+        on = np.repeat(self.initial_contact[subset, None], t.shape[1], axis=1)
+        for j in range(self._events_in_use):
+            np.copyto(
+                on, self._event_on[j, subset, None], where=t >= self._event_t[j, subset, None]
+            )
+        totals = []
+        for side in ("motor", "load"):
+            arrays = {k: v[:, subset, None] for k, v in self._disturbance[side].items()}
+            total = np.zeros(t.shape)
+            for j, sine in self._disturbance_columns[side]:
+                active = (t >= arrays["start"][j]) & (t < arrays["end"][j])
+                if sine:
+                    value = np.sin(arrays["omega"][j] * t + arrays["phase"][j])
+                    value *= arrays["amplitude"][j]
+                else:
+                    value = arrays["amplitude"][j]
+                total += value * active
+            totals.append(total)
+        return totals[0], totals[1], level, on

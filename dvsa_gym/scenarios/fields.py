@@ -1,0 +1,131 @@
+"""Field checks of the scenario schema: each raises :class:`ScenarioError` naming the field, the
+value and what is allowed."""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+from collections.abc import Mapping, Sequence
+
+import numpy as np
+
+
+# ---------------------------------------------------------------------------------------- errors
+class ScenarioError(ValueError):
+    """An invalid scenario field.
+
+    ``field`` is the path of the offending field inside the scenario (``"reference[2].duration"``)
+    or, for an object built directly in Python, the field of that object (``"duration"``);
+    ``problem`` says what is wrong and what is allowed.
+    """
+
+    def __init__(self, field: str, problem: str, owner: str | None = None) -> None:
+        self.field = field
+        self.problem = problem
+        prefix = f"{owner}." if owner else ""
+        super().__init__(f"{prefix}{field} {problem}")
+
+    def within(self, prefix: str) -> ScenarioError:
+        """The same error, with its field path placed under ``prefix`` (e.g. ``reference[2]``)."""
+        return ScenarioError(f"{prefix}.{self.field}", self.problem)
+
+
+def _number(field: str, value: object) -> float:
+    """``value`` as a finite float; bools and non-numbers are refused."""
+    if isinstance(value, bool) or not isinstance(value, int | float | np.integer | np.floating):
+        raise ScenarioError(field, f"must be a number, got {value!r}")
+    value = float(value)
+    if not math.isfinite(value):
+        raise ScenarioError(field, f"must be finite, got {value!r}")
+    return value
+
+
+def _positive(field: str, value: object, *, allow_inf: bool = False) -> float:
+    """``value`` as a float > 0 (``inf`` allowed only with ``allow_inf``)."""
+    if allow_inf and isinstance(value, float) and value == math.inf:
+        return value
+    value = _number(field, value)
+    if value <= 0:
+        raise ScenarioError(field, f"must be > 0, got {value!r}")
+    return value
+
+
+def _non_negative(field: str, value: object) -> float:
+    value = _number(field, value)
+    if value < 0:
+        raise ScenarioError(field, f"must be >= 0, got {value!r}")
+    return value
+
+
+def _integer(field: str, value: object) -> int:
+    if isinstance(value, bool) or not isinstance(value, int | np.integer):
+        raise ScenarioError(field, f"must be an integer, got {value!r}")
+    return int(value)
+
+
+def _boolean(field: str, value: object) -> bool:
+    if not isinstance(value, bool | np.bool_):
+        raise ScenarioError(field, f"must be true or false, got {value!r}")
+    return bool(value)
+
+
+def _choice(field: str, value: object, choices: Sequence[str]) -> str:
+    if value not in choices:
+        raise ScenarioError(field, f"must be one of {sorted(choices)}, got {value!r}")
+    return str(value)
+
+
+def _set(obj: object, name: str, value: object) -> None:
+    """Normalize a frozen dataclass field in ``__post_init__`` (int -> float, list -> tuple)."""
+    object.__setattr__(obj, name, value)
+
+
+def _check_unused(obj: object, kind: str, used: Sequence[str], fields: Sequence[str]) -> None:
+    """Refuse fields that ``kind`` does not use but that were given a non-default value."""
+    for f in dataclasses.fields(obj):
+        if f.name in fields and f.name not in used and getattr(obj, f.name) != f.default:
+            raise ScenarioError(
+                f.name,
+                f"is not used by kind {kind!r} (set only {sorted(used)}), "
+                f"got {getattr(obj, f.name)!r}",
+            )
+
+
+# ------------------------------------------------------------------------------ JSON helpers
+def _require_mapping(field: str, d: object) -> None:
+    if not isinstance(d, Mapping):
+        where = field or "the entry"
+        raise ScenarioError(where, f"must be a JSON object, got {type(d).__name__} {d!r}")
+
+
+def _get(d: Mapping, name: str) -> object:
+    if name not in d:
+        raise ScenarioError(name, "is required")
+    return d[name]
+
+
+def _refuse_unknown(d: Mapping, allowed: Sequence[str], context: str = "") -> None:
+    for key in d:
+        if key not in allowed:
+            where = f" {context}" if context else ""
+            raise ScenarioError(str(key), f"is not a known field{where}; allowed: {list(allowed)}")
+
+
+def _list_of(d: Mapping, name: str, parse, default: tuple = ()) -> tuple:
+    """Parse ``d[name]`` (a JSON list) with ``parse``; errors get the path ``name[i].field``."""
+    if name not in d:
+        return default
+    items = d[name]
+    if not isinstance(items, list | tuple):
+        raise ScenarioError(name, f"must be a list, got {type(items).__name__} {items!r}")
+    parsed = []
+    for i, item in enumerate(items):
+        if not isinstance(item, Mapping):
+            raise ScenarioError(
+                f"{name}[{i}]", f"must be a JSON object, got {type(item).__name__} {item!r}"
+            )
+        try:
+            parsed.append(parse(item))
+        except ScenarioError as error:
+            raise error.within(f"{name}[{i}]") from None
+    return tuple(parsed)
