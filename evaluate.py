@@ -26,6 +26,7 @@ from agents import evaluation as ev
 from agents import policies as pol
 from agents.evaluation import suites
 from dvsa_gym.files import write_json
+from dvsa_gym.task import CONTROL_PERIOD_RANGE
 
 DEFAULT_OUT = Path("runs/evaluate")
 DEFAULT_SUITE = "benchmark"
@@ -126,8 +127,11 @@ def parse_args(argv: list[str] | None = None) -> argparse.Namespace:
         if args.nonidealities not in (None, "ideal"):
             parser.error(f"--ideal contradicts --nonidealities {args.nonidealities}")
         args.nonidealities = "ideal"
-    if not (args.control_period > 0):
-        parser.error(f"--control-period must be > 0 s, got {args.control_period}")
+    low, high = CONTROL_PERIOD_RANGE
+    if not (low <= args.control_period <= high):
+        parser.error(
+            f"--control-period must be in [{low:g}, {high:g}] s, got {args.control_period}"
+        )
     return args
 
 
@@ -164,7 +168,7 @@ def main(argv: list[str] | None = None) -> int:
     try:
         cases = build_cases(args)
         for case in cases:
-            ev.resolve_scenario(case)
+            ev.resolve_scenario(case, args.control_period)
         pairs, notes = pol.resolve_policies(args.policy, args.model)
         for note in notes:
             console.print(f"[yellow]note:[/] {note}")

@@ -8,11 +8,12 @@ from typing import Any
 import gymnasium as gym
 import numpy as np
 from gymnasium import spaces
+from gymnasium.error import ResetNeeded
 
 from dvsa_gym import kernels
 from dvsa_gym.params import DVSAParams, NonIdealities
-from dvsa_gym.scenarios import Scenario
-from dvsa_gym.task import WORST_STEP_REWARD, Task, TaskConfig
+from dvsa_gym.scenarios import MAX_TORQUE, Scenario
+from dvsa_gym.task import MAX_STEPS_PER_EPISODE, WORST_STEP_REWARD, Task, TaskConfig
 
 
 def action_space(num_levels: int) -> spaces.Dict:
@@ -26,46 +27,83 @@ def action_space(num_levels: int) -> spaces.Dict:
 
 
 def observation_space(task: Task) -> spaces.Box:
-    low, high = task.layout.bounds(task.params.num_levels, np.inf)
+    low, high = task.layout.bounds(task.params.num_levels, MAX_TORQUE)
     return spaces.Box(low.astype(np.float32), high.astype(np.float32), dtype=np.float32)
 
 
-def validate_action(action: Any, num_envs: int, num_levels: int) -> tuple[np.ndarray, np.ndarray]:
-    """Check a (batched) Dict action; returns (motor (N,) float64, level (N,) intp) or raises
-    ValueError.
+ACTION_KEYS = frozenset(("motor", "stiffness"))
+"""The keys of the Dict action, no more and no fewer."""
 
-    Motor commands outside [-1, 1] are allowed and clipped later (documented, Eq. A1);
-    NaN/inf, a wrong shape or a level outside [0, num_levels) raise.
+
+def _numeric(field: str, value: Any) -> np.ndarray:
+    """``value`` as an array of real numbers; TypeError naming ``field`` otherwise (strings,
+    bools and objects are refused rather than converted)."""
+    array = np.asarray(value)
+    if array.dtype.kind not in "fiu":
+        raise TypeError(
+            f"{field} must be numeric (int or float), got {array.dtype} value {value!r}"
+        )
+    return array
+
+
+def validate_action(
+    action: Any, num_envs: int, num_levels: int, batched: bool = True
+) -> tuple[np.ndarray, np.ndarray]:
+    """Check a Dict action; returns (motor (N,) float64, level (N,) intp).
+
+    Shapes are exact: ``motor`` (1,) and ``stiffness`` a scalar for the single env
+    (``batched=False``), ``motor`` (N, 1) and ``stiffness`` (N,) for the vector env. Motor
+    commands outside [-1, 1] are allowed and clipped later (documented, Eq. A1); levels may be
+    integers or integral floats.
+
+    Raises:
+        TypeError: a non-numeric entry (naming the key).
+        ValueError: not a dict, a missing or unknown key, a wrong shape, NaN/inf, or a level outside
+            [0, num_levels), naming the key, the value and what is allowed.
     """
-    if not isinstance(action, dict) or "motor" not in action or "stiffness" not in action:
+    if not isinstance(action, dict):
         raise ValueError(
             "action must be a dict with keys 'motor' (normalized torque) and 'stiffness' "
             f"(level), got {type(action).__name__}: {action!r}"
         )
-    motor = np.asarray(action["motor"], dtype=np.float64)
-    if motor.shape != (num_envs,):
-        if motor.size != num_envs:
-            expected = (1,) if num_envs == 1 else (num_envs, 1)
-            raise ValueError(f"action['motor'] must have shape {expected}, got {motor.shape}")
-        motor = motor.reshape(num_envs)
+    if action.keys() != ACTION_KEYS:
+        missing = sorted(ACTION_KEYS - action.keys())
+        unknown = sorted(map(str, action.keys() - ACTION_KEYS))
+        raise ValueError(
+            f"action must have exactly the keys ['motor', 'stiffness']; missing {missing}, "
+            f"unknown {unknown}"
+        )
+    motor = _numeric("action['motor']", action["motor"])
+    expected = (num_envs, 1) if batched else (1,)
+    if motor.shape != expected:
+        raise ValueError(f"action['motor'] must have shape {expected}, got {motor.shape}")
+    motor = np.ascontiguousarray(motor.reshape(num_envs), dtype=np.float64)
     level = action["stiffness"]
-    if num_envs == 1 and (type(level) is int or isinstance(level, np.integer)):
+    if not batched and (type(level) is int or isinstance(level, np.integer)):
         # the single env's common case: one integer level (what Discrete.sample() returns)
         if not math.isfinite(motor[0]):
             raise ValueError(f"action['motor'] must be finite, got {motor}")
         if not 0 <= level < num_levels:
             raise ValueError(f"action['stiffness'] must be in [0, {num_levels - 1}], got {level}")
         return motor, np.array((level,), dtype=np.intp)
-    level = np.asarray(level)
-    if level.size != num_envs:
-        raise ValueError(
-            f"action['stiffness'] must hold {num_envs} level(s), got shape {level.shape}"
-        )
+    level = _numeric("action['stiffness']", level)
+    expected = (num_envs,) if batched else ()
+    if level.shape != expected:
+        raise ValueError(f"action['stiffness'] must have shape {expected}, got {level.shape}")
     level = level.reshape(num_envs)
-    if level.dtype.kind not in "iu":
-        if level.dtype.kind != "f" or not np.all(np.isfinite(level) & (level == np.round(level))):
-            raise ValueError(f"action['stiffness'] must be an integer level, got {level}")
-    motor = np.ascontiguousarray(motor)
+    if level.dtype.kind == "f":
+        valid = np.isfinite(level) & (level == np.round(level))
+        valid &= (level >= 0) & (level < num_levels)
+        if not valid.all():
+            raise ValueError(
+                f"action['stiffness'] must be an integer level in [0, {num_levels - 1}], got "
+                f"{level[~valid]}"
+            )
+    elif level.dtype.kind == "u" or level.dtype.itemsize > np.dtype(np.intp).itemsize:
+        if (level >= num_levels).any():
+            raise ValueError(
+                f"action['stiffness'] must be in [0, {num_levels - 1}], got {level}"
+            )
     level = np.ascontiguousarray(level, dtype=np.intp)
     non_finite, out_of_range = kernels.count_invalid_actions(motor, level, num_levels)
     if non_finite:
@@ -129,13 +167,17 @@ class DVSATorqueEnv(gym.Env):
     ## Arguments
     ``gymnasium.make("DVSA-Torque-v0", scenario="random", params="paper",
     nonidealities="realistic", control_period=1e-4, substeps=1, preview_times=(...),
-    random_duration=2.0, render_mode=None)``; see :class:`dvsa_gym.task.TaskConfig` for each.
+    random_duration=2.0, max_steps_per_episode=1_000_000, render_mode=None)``; see
+    :class:`dvsa_gym.task.TaskConfig` for each and ``docs/env.md`` for their ranges.
     ``info`` holds the physical truth (SI): ``time_s``, ``torque``, ``torque_ref``,
     ``motor_torque`` (as applied), ``deflection``, ``stiffness_level``, ``stiffness``,
     ``switch_blocked``. ``env.unwrapped.params`` is the :class:`DVSAParams`.
 
     ## Version History
     * v0: initial release.
+    * v0 (dvsa-gym 0.2): every argument and action checked (ranges, exact shapes, numeric
+      only, no unknown keys; ``ResetNeeded`` before ``reset()``), finite observation bounds,
+      ``max_steps_per_episode``; the dynamics are unchanged.
     """
 
     metadata = {"render_modes": ["rgb_array"], "render_fps": 10}
@@ -149,6 +191,7 @@ class DVSATorqueEnv(gym.Env):
         substeps: int = 1,
         preview_times: tuple[float, ...] | None = None,
         random_duration: float = 2.0,
+        max_steps_per_episode: int = MAX_STEPS_PER_EPISODE,
         render_mode: str | None = None,
     ) -> None:
         self.config = TaskConfig.from_env_kwargs(
@@ -159,6 +202,7 @@ class DVSATorqueEnv(gym.Env):
             substeps=substeps,
             preview_times=preview_times,
             random_duration=random_duration,
+            max_steps_per_episode=max_steps_per_episode,
         )
         self.task = Task(self.config, num_envs=1)
         self.params: DVSAParams = self.task.params
@@ -174,6 +218,7 @@ class DVSATorqueEnv(gym.Env):
         self.render_mode = render_mode
         self.reward_range = (WORST_STEP_REWARD * 1e9, 0.0)
         self._history: list[tuple[float, float, float, int]] = []
+        self._rngs: list[np.random.Generator] | None = None
 
     @property
     def scenario(self) -> Scenario:
@@ -193,7 +238,9 @@ class DVSATorqueEnv(gym.Env):
         return obs, info
 
     def step(self, action: dict[str, Any]) -> tuple[np.ndarray, float, bool, bool, dict[str, Any]]:
-        motor, level = validate_action(action, 1, self._num_levels)
+        if self._rngs is None:
+            raise ResetNeeded("Cannot call env.step() before calling env.reset()")
+        motor, level = validate_action(action, 1, self._num_levels, batched=False)
         reward, terminated, truncated = self.task.step(motor, level)
         obs = self._observe()
         info = self._info()

@@ -118,8 +118,14 @@ class ObservationLayout:
         ]
 
     def bounds(self, num_levels: int, torque_bound: float) -> tuple[np.ndarray, np.ndarray]:
-        """(low, high) of the observation Box."""
-        high = np.full(self.size, np.inf, dtype=np.float64)
+        """(low, high) of the observation Box: the reference and its preview within
+        +/- ``torque_bound`` (the scenario bound), the levels and the switch progress within
+        their ranges, and the sensor readings, which no physics bounds between terminations,
+        within the finite float32 range (so ``contains`` refuses inf and NaN)."""
+        finite = float(np.finfo(np.float32).max)
+        high = np.full(self.size, finite, dtype=np.float64)
+        high[self.torque_ref] = torque_bound
+        high[self.preview] = torque_bound
         low = -high
         low[self.stiffness_level] = low[self.requested_level] = 0.0
         high[self.stiffness_level] = high[self.requested_level] = num_levels - 1

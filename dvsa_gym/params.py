@@ -25,6 +25,53 @@ NUM_BRANCHES = 4
 """Sec. 2.1: the flexure frame has four parallel-beam branches, each "on" or "off"."""
 
 
+MAX_SWITCH_STAGES = 1000
+"""Upper bound of ``DVSAParams.switch_stages``."""
+
+PARAM_RANGES: dict[str, tuple[float, float, bool]] = {
+    # field: (low, high, low end open), SI units. A generous band around the ``paper`` preset:
+    # wide enough for any joint of this kind (and for +/-40 % mismatch studies), narrow enough
+    # that the exact discretization (Eq. M4) and the float32 observation stay finite.
+    "motor_inertia": (1e-8, 1e-2, False),  # kg m^2; paper 5.25e-6
+    "load_inertia": (1e-5, 10.0, False),  # kg m^2; paper 0.0225
+    "motor_damping": (0.0, 1e-2, False),  # Nm s/rad; paper 4.5356e-6
+    "load_damping": (0.0, 100.0, False),  # Nm s/rad; paper 0.4697
+    "gear_ratio": (1.0, 1000.0, False),  # -; paper 20
+    "branch_stiffness_off": (1e-2, 1e6, False),  # Nm/rad per branch; paper 51.7
+    "branch_stiffness_on": (1e-2, 1e6, False),  # Nm/rad per branch; paper 9315
+    "env_inertia": (0.0, 10.0, False),  # kg m^2; paper 0
+    "env_damping_ratio": (0.0, 1000.0, False),  # -; paper 5
+    "env_stiffness": (0.0, 1e9, False),  # Nm/rad; paper 200 (1e9: a rigid wall)
+    "motor_torque_limit": (0.0, 100.0, True),  # Nm; ours 0.5
+    "motor_no_load_speed": (0.0, 1e5, True),  # rad/s; ours 600
+    "deflection_limit": (0.0, math.pi / 2, True),  # rad; paper 11.46 deg
+    "switch_duration": (1e-3, 10.0, False),  # s; paper 0.1
+    "switch_deflection_threshold": (0.0, math.pi / 2, True),  # rad; ours 0.05 deg
+}
+"""Allowed range of each scalar :class:`DVSAParams` field: (low, high, whether low itself is
+excluded). ``docs/model.md`` ("Parameter ranges") lists them; a value outside raises
+``ValueError`` naming the field, the value and the range."""
+
+
+def _is_number(value: object) -> bool:
+    """A real number (int or float, not bool) that is finite."""
+    return (
+        isinstance(value, int | float | np.integer | np.floating)
+        and not isinstance(value, bool | np.bool_)
+        and math.isfinite(value)
+    )
+
+
+def _check_range(field: str, value: object, low: float, high: float, low_open: bool) -> None:
+    """Raise ValueError naming ``field`` unless ``value`` is a finite number in the range."""
+    inside = _is_number(value) and (low < value if low_open else low <= value) and value <= high
+    if not inside:
+        bracket = "(" if low_open else "["
+        raise ValueError(
+            f"{field} must be a finite number in {bracket}{low:g}, {high:g}], got {value!r}"
+        )
+
+
 @dataclass(frozen=True)
 class DVSAParams:
     """Parameters of the two-mass DVSA model (docs/model.md, Eqs. M1-M3).
@@ -80,33 +127,10 @@ class DVSAParams:
     """Number of piecewise-constant stiffness stages during a switch (D5)."""
 
     def __post_init__(self) -> None:
-        positive = {
-            "motor_inertia": self.motor_inertia,
-            "load_inertia": self.load_inertia,
-            "gear_ratio": self.gear_ratio,
-            "branch_stiffness_off": self.branch_stiffness_off,
-            "branch_stiffness_on": self.branch_stiffness_on,
-            "motor_torque_limit": self.motor_torque_limit,
-            "motor_no_load_speed": self.motor_no_load_speed,
-            "deflection_limit": self.deflection_limit,
-            "switch_duration": self.switch_duration,
-            "switch_deflection_threshold": self.switch_deflection_threshold,
-        }
-        non_negative = {
-            "motor_damping": self.motor_damping,
-            "load_damping": self.load_damping,
-            "env_inertia": self.env_inertia,
-            "env_damping_ratio": self.env_damping_ratio,
-            "env_stiffness": self.env_stiffness,
-        }
-        for name, value in positive.items():
-            if not (isinstance(value, int | float) and math.isfinite(value) and value > 0):
-                raise ValueError(f"DVSAParams.{name} must be a finite number > 0, got {value!r}")
-        for name, value in non_negative.items():
-            if not (isinstance(value, int | float) and math.isfinite(value) and value >= 0):
-                raise ValueError(f"DVSAParams.{name} must be a finite number >= 0, got {value!r}")
+        for name, (low, high, low_open) in PARAM_RANGES.items():
+            _check_range(f"DVSAParams.{name}", getattr(self, name), low, high, low_open)
         levels = self.branches_on_per_level
-        if len(levels) < 1 or any(
+        if not isinstance(levels, tuple) or len(levels) < 1 or any(
             not isinstance(n, int) or not 0 <= n <= NUM_BRANCHES for n in levels
         ):
             raise ValueError(
@@ -118,16 +142,30 @@ class DVSAParams:
                 f"DVSAParams.branches_on_per_level must be strictly increasing, got {levels!r}"
             )
         scale = self.level_stiffness_scale
-        if scale and (
-            len(scale) != len(levels) or any(not (math.isfinite(s) and s > 0) for s in scale)
+        if not isinstance(scale, tuple) or (
+            scale
+            and (
+                len(scale) != len(levels)
+                or any(not (_is_number(s) and 0.01 <= s <= 100.0) for s in scale)
+            )
         ):
             raise ValueError(
-                "DVSAParams.level_stiffness_scale must be empty or hold one finite factor > 0 per "
-                f"level ({len(levels)}), got {scale!r}"
+                "DVSAParams.level_stiffness_scale must be an empty tuple or hold one factor in "
+                f"[0.01, 100] per level ({len(levels)}), got {scale!r}"
             )
-        if not (isinstance(self.switch_stages, int) and self.switch_stages >= 1):
+        if not (
+            isinstance(self.switch_stages, int)
+            and not isinstance(self.switch_stages, bool)
+            and 1 <= self.switch_stages <= MAX_SWITCH_STAGES
+        ):
             raise ValueError(
-                f"DVSAParams.switch_stages must be an int >= 1, got {self.switch_stages!r}"
+                f"DVSAParams.switch_stages must be an int in [1, {MAX_SWITCH_STAGES}], got "
+                f"{self.switch_stages!r}"
+            )
+        if self.switch_deflection_threshold > self.deflection_limit:
+            raise ValueError(
+                "DVSAParams.switch_deflection_threshold must be <= deflection_limit "
+                f"({self.deflection_limit!r} rad), got {self.switch_deflection_threshold!r}"
             )
         if self.branch_stiffness_on < self.branch_stiffness_off:
             raise ValueError(
@@ -185,6 +223,18 @@ def preset(name: str) -> DVSAParams:
         ) from None
 
 
+NONIDEALITY_RANGES: dict[str, tuple[float, float, bool]] = {
+    # field: (low, high, low end open); 0 disables an effect. Upper ends: far beyond any sensor
+    # or friction of a joint of this kind (docs/model.md, "Parameter ranges").
+    "coulomb_friction": (0.0, 10.0, False),  # Nm; ours 0.005
+    "friction_smoothing_speed": (0.0, 1e4, True),  # rad/s; ours 0.5
+    "deflection_noise_std": (0.0, 0.1, False),  # rad; ours 2e-6
+    "deflection_resolution": (0.0, 0.1, False),  # rad; ours 2 pi / 2^23
+    "velocity_noise_std": (0.0, 100.0, False),  # rad/s; ours 1e-3
+}
+"""Allowed range of each scalar :class:`NonIdealities` field, as :data:`PARAM_RANGES`."""
+
+
 @dataclass(frozen=True)
 class NonIdealities:
     """Switchable non-idealities of the real hardware (docs/model.md, "Non-idealities").
@@ -216,23 +266,15 @@ class NonIdealities:
     is invisible to every controller (docs/model.md, M10): the ``training`` preset keeps it 0."""
 
     def __post_init__(self) -> None:
-        for name in (
-            "coulomb_friction",
-            "deflection_noise_std",
-            "deflection_resolution",
-            "velocity_noise_std",
-        ):
+        for name, (low, high, low_open) in NONIDEALITY_RANGES.items():
+            _check_range(f"NonIdealities.{name}", getattr(self, name), low, high, low_open)
+        for name in ("motor_saturation", "actuation_delay"):
             value = getattr(self, name)
-            if not (math.isfinite(value) and value >= 0):
-                raise ValueError(f"NonIdealities.{name} must be finite and >= 0, got {value!r}")
-        if not (math.isfinite(self.friction_smoothing_speed) and self.friction_smoothing_speed > 0):
-            raise ValueError(
-                "NonIdealities.friction_smoothing_speed must be > 0, got "
-                f"{self.friction_smoothing_speed!r}"
-            )
+            if not isinstance(value, bool | np.bool_):
+                raise ValueError(f"NonIdealities.{name} must be True or False, got {value!r}")
         for name in ("param_randomization", "stiffness_randomization"):
             value = getattr(self, name)
-            if value is not None and not (0.0 <= value < 1.0):
+            if value is not None and not (_is_number(value) and 0.0 <= value < 1.0):
                 raise ValueError(f"NonIdealities.{name} must be in [0, 1), got {value!r}")
 
     @property
@@ -326,7 +368,9 @@ def randomized(
 __all__ = [
     "DEG",
     "DVSAParams",
+    "NONIDEALITY_RANGES",
     "NonIdealities",
+    "PARAM_RANGES",
     "PRESETS",
     "NONIDEALITY_PRESETS",
     "preset",

@@ -10,6 +10,7 @@ per-step work runs in the compiled kernels :func:`dvsa_gym.kernels.step_episodes
 from __future__ import annotations
 
 import math
+import os
 from collections.abc import Sequence
 from dataclasses import dataclass
 
@@ -23,7 +24,13 @@ from dvsa_gym.params import (
     nonidealities_preset,
     preset,
 )
-from dvsa_gym.scenarios import Scenario, ScenarioBatch, load_scenario, random_scenario
+from dvsa_gym.scenarios import (
+    MAX_DURATION,
+    Scenario,
+    ScenarioBatch,
+    load_scenario,
+    random_scenario,
+)
 from dvsa_gym.simulator import Simulator, per_row
 
 TORQUE_ERROR_SCALE = 1.0
@@ -38,6 +45,51 @@ TRUTH_KEYS = ("torque", "deflection", "stiffness", "time_s", "torque_ref", "moto
 """The float entries of ``info``, in the row order of :meth:`Task.truth`."""
 WINDOW_STEPS = 1024
 """Control steps of scenario sampled per window refill (plus the preview horizon)."""
+CONTROL_PERIOD_RANGE = (1e-5, 1e-2)
+"""Allowed control period T [s]: 100 kHz to 100 Hz (docs/env.md). The env's memory grows with
+the preview horizon / T, and below 1e-5 s the float64 time grid loses its resolution."""
+MAX_SUBSTEPS = 1000
+"""Upper bound of ``substeps`` (simulation steps per control period)."""
+MAX_PREVIEW_TIME = 0.1
+"""Upper bound of a preview horizon [s]."""
+MAX_STEPS_PER_EPISODE = 1_000_000
+"""Default cap on the control steps of one episode (100 s at 10 kHz; the longest registered
+scenario is 10 s). Memory grows with it where whole episodes are recorded (``evaluate.py``
+keeps 6 samples per step and row); ``TaskConfig.max_steps_per_episode`` raises it."""
+MAX_NUM_ENVS = 1 << 20
+"""Upper bound of the rows of one batch (num_envs)."""
+MAX_STEPS_LIMIT = 100_000_000
+"""The largest cap ``max_steps_per_episode`` accepts."""
+
+
+def _number_in(field: str, value: object, low: float, high: float) -> float:
+    """``value`` as a float in [low, high]; ValueError names ``field``, the value and range."""
+    number = isinstance(value, int | float | np.integer | np.floating) and not isinstance(
+        value, bool | np.bool_
+    )
+    if not (number and math.isfinite(value) and low <= value <= high):
+        raise ValueError(f"{field} must be a finite number in [{low:g}, {high:g}], got {value!r}")
+    return float(value)
+
+
+def _int_in(field: str, value: object, low: int, high: int) -> int:
+    number = isinstance(value, int | np.integer) and not isinstance(value, bool | np.bool_)
+    if not (number and low <= value <= high):
+        raise ValueError(f"{field} must be an integer in [{low}, {high}], got {value!r}")
+    return int(value)
+
+
+def episode_steps(duration: float, control_period: float, cap: int, what: str) -> int:
+    """Control steps of an episode of ``duration`` s; ValueError naming ``what`` and the cap
+    when it has more than ``cap`` (``TaskConfig.max_steps_per_episode``)."""
+    steps = max(1, round(duration / control_period))
+    if steps > cap:
+        raise ValueError(
+            f"{what} lasts {duration:g} s = {steps:,} steps at control_period "
+            f"{control_period:g} s, more than max_steps_per_episode = {cap:,} (memory grows "
+            "with the episode length; raise max_steps_per_episode to allow it)"
+        )
+    return steps
 
 
 @dataclass(frozen=True)
@@ -55,6 +107,11 @@ class TaskConfig:
         substeps: simulation steps per env step (sim period = control_period / substeps).
         preview_times: reference preview horizons [s], multiples of control_period.
         random_duration: length of ``"random"`` scenarios [s].
+        max_steps_per_episode: cap on the control steps of one episode (memory grows with
+            it); a longer scenario is refused with ValueError.
+
+    Every field is checked on construction: ValueError or TypeError names the field, the value
+    and what is allowed (ranges in docs/env.md, "Arguments").
     """
 
     scenario: str | Scenario | tuple[str | Scenario, ...] = "random"
@@ -64,6 +121,40 @@ class TaskConfig:
     substeps: int = 1
     preview_times: tuple[float, ...] = DEFAULT_PREVIEW_TIMES
     random_duration: float = 2.0
+    max_steps_per_episode: int = MAX_STEPS_PER_EPISODE
+
+    def __post_init__(self) -> None:
+        scenario = self.scenario
+        entries = scenario if isinstance(scenario, tuple | list) else (scenario,)
+        if isinstance(scenario, tuple | list) and not scenario:
+            raise ValueError("scenario must not be an empty tuple (one scenario per row)")
+        for entry in entries:
+            if not isinstance(entry, str | Scenario | os.PathLike):
+                raise TypeError(
+                    "scenario must be a name, a JSON path, 'random' or a Scenario (or a tuple "
+                    f"of them, one per row), got {type(entry).__name__}: {entry!r}"
+                )
+        if not isinstance(self.params, str | DVSAParams):
+            raise TypeError(
+                "params must be a preset name or a DVSAParams, got "
+                f"{type(self.params).__name__}: {self.params!r}"
+            )
+        if not isinstance(self.nonidealities, str | NonIdealities):
+            raise TypeError(
+                "nonidealities must be a preset name or a NonIdealities, got "
+                f"{type(self.nonidealities).__name__}: {self.nonidealities!r}"
+            )
+        dt = _number_in("control_period", self.control_period, *CONTROL_PERIOD_RANGE)
+        _int_in("substeps", self.substeps, 1, MAX_SUBSTEPS)
+        cap = _int_in("max_steps_per_episode", self.max_steps_per_episode, 1, MAX_STEPS_LIMIT)
+        if not isinstance(self.preview_times, tuple | list):
+            raise TypeError(
+                f"preview_times must be a tuple of horizons [s], got {self.preview_times!r}"
+            )
+        for h in self.preview_times:
+            _number_in("preview_times entry", h, dt, MAX_PREVIEW_TIME)
+        duration = _number_in("random_duration", self.random_duration, dt, MAX_DURATION)
+        episode_steps(duration, dt, cap, f"random_duration {duration:g} s")
 
     @classmethod
     def from_env_kwargs(
@@ -72,6 +163,10 @@ class TaskConfig:
         """The config from an env constructor's keyword arguments (``preview_times=None``
         keeps the default horizons)."""
         if preview_times is not None:
+            if not isinstance(preview_times, tuple | list | np.ndarray):
+                raise TypeError(
+                    f"preview_times must be a tuple of horizons [s], got {preview_times!r}"
+                )
             kwargs["preview_times"] = tuple(preview_times)
         return cls(**kwargs)
 
@@ -94,6 +189,9 @@ class Task:
     """
 
     def __init__(self, config: TaskConfig, num_envs: int) -> None:
+        if not isinstance(config, TaskConfig):
+            raise TypeError(f"config must be a TaskConfig, got {type(config).__name__}")
+        num_envs = _int_in("num_envs", num_envs, 1, MAX_NUM_ENVS)
         self.config = config
         self.params = config.resolved_params()
         self.nonidealities = config.resolved_nonidealities()
@@ -123,8 +221,10 @@ class Task:
             self._fixed_scenarios = [load_scenario(config.scenario)] * num_envs
         for scenario in self._fixed_scenarios or ():
             scenario.validate_levels(self.params.num_levels)
-        if not (config.random_duration > 0 and math.isfinite(config.random_duration)):
-            raise ValueError(f"random_duration must be > 0 s, got {config.random_duration!r}")
+        for scenario in self._fixed_scenarios or ():
+            episode_steps(
+                scenario.duration, dt, config.max_steps_per_episode, f"scenario {scenario.name!r}"
+            )
         self.sim = Simulator(
             self.params, self.nonidealities, dt, substeps=config.substeps, num_envs=num_envs
         )

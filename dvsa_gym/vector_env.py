@@ -11,6 +11,7 @@ from __future__ import annotations
 from typing import Any
 
 import numpy as np
+from gymnasium.error import ResetNeeded
 from gymnasium.utils import seeding
 from gymnasium.vector import AutoresetMode, VectorEnv
 from gymnasium.vector.utils import batch_space
@@ -18,7 +19,7 @@ from gymnasium.vector.utils import batch_space
 from dvsa_gym.env import action_space, observation_space, validate_action
 from dvsa_gym.params import DVSAParams, NonIdealities
 from dvsa_gym.scenarios import Scenario
-from dvsa_gym.task import Task, TaskConfig
+from dvsa_gym.task import MAX_STEPS_PER_EPISODE, Task, TaskConfig
 
 
 class DVSATorqueVectorEnv(VectorEnv):
@@ -45,6 +46,7 @@ class DVSATorqueVectorEnv(VectorEnv):
         substeps: int = 1,
         preview_times: tuple[float, ...] | None = None,
         random_duration: float = 2.0,
+        max_steps_per_episode: int = MAX_STEPS_PER_EPISODE,
         autoreset_mode: AutoresetMode | str = AutoresetMode.NEXT_STEP,
         render_mode: str | None = None,
     ) -> None:
@@ -56,6 +58,7 @@ class DVSATorqueVectorEnv(VectorEnv):
             substeps=substeps,
             preview_times=preview_times,
             random_duration=random_duration,
+            max_steps_per_episode=max_steps_per_episode,
         )
         self.num_envs = num_envs
         self.task = Task(self.config, num_envs=num_envs)
@@ -72,6 +75,7 @@ class DVSATorqueVectorEnv(VectorEnv):
         self.observation_space = batch_space(self.single_observation_space, num_envs)
         self._rngs = [seeding.np_random()[0] for _ in range(num_envs)]
         self._needs_reset = np.zeros(num_envs, dtype=bool)
+        self._reset_called = False
         self._observation_size = self.task.layout.size
 
     def reset(
@@ -84,12 +88,15 @@ class DVSATorqueVectorEnv(VectorEnv):
             self._rngs = [seeding.np_random(s)[0] for s in seeds]
             self._np_random, self._np_random_seed = seeding.np_random(seeds[0])
         self.task.reset(self._rngs)
+        self._reset_called = True
         self._needs_reset[:] = False
         return self._observe(), self.task.info()
 
     def step(
         self, actions: dict[str, Any]
     ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, dict[str, Any]]:
+        if not self._reset_called:
+            raise ResetNeeded("Cannot call env.step() before calling env.reset()")
         motor, level = validate_action(actions, self.num_envs, self.params.num_levels)
         task = self.task
         reward, terminated, truncated = task.step(motor, level)

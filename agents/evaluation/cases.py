@@ -10,15 +10,23 @@ from typing import Any
 
 from agents.evaluation.suites import EvalCase, family_of
 from dvsa_gym.scenarios import Scenario, load_scenario
+from dvsa_gym.task import MAX_STEPS_PER_EPISODE, episode_steps
 
 
-def resolve_scenario(case: EvalCase) -> Scenario:
-    """The case's :class:`Scenario` (loaded by name or from its file), levels checked.
+def resolve_scenario(case: EvalCase, control_period: float | None = None) -> Scenario:
+    """The case's :class:`Scenario` (loaded by name or from its file), levels checked, and, given
+    ``control_period``, its length checked against the env's episode cap
+    (``max_steps_per_episode``, whose default the runner uses).
 
-    Raises ValueError listing the scenario choices, or FileNotFoundError for a missing file.
+    Raises ValueError listing the scenario choices or naming the field (an episode too long for
+    the cap included), or FileNotFoundError for a missing file.
     """
     scenario = load_scenario(case.scenario)
     scenario.validate_levels(case.plant.num_levels)
+    if control_period is not None:
+        episode_steps(
+            scenario.duration, control_period, MAX_STEPS_PER_EPISODE, f"scenario {case.name!r}"
+        )
     return scenario
 
 

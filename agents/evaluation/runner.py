@@ -260,7 +260,7 @@ def evaluate(
     if repeated:
         raise ValueError(f"case names must be unique, repeated: {repeated}")
     for case in cases:
-        resolve_scenario(case)  # fail before any work on a bad scenario
+        resolve_scenario(case, control_period)  # fail before any work on a bad scenario
     keep = figure_cases(cases) if keep is None else keep
     kept_case = {case_name: scenario for scenario, case_name in keep.items()}
     from tqdm.auto import tqdm

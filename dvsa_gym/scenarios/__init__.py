@@ -22,7 +22,13 @@ Modules: :mod:`~dvsa_gym.scenarios.fields` (field checks, :class:`ScenarioError`
 from __future__ import annotations
 
 from dvsa_gym.scenarios.batch import ScenarioBatch
-from dvsa_gym.scenarios.fields import ScenarioError
+from dvsa_gym.scenarios.fields import (
+    FIELD_BOUNDS,
+    MAX_DURATION,
+    MAX_FREQUENCY,
+    MAX_TORQUE,
+    ScenarioError,
+)
 from dvsa_gym.scenarios.files import SCHEMA_PATH, load_scenario, save_scenario
 from dvsa_gym.scenarios.generator import random_scenario
 from dvsa_gym.scenarios.registry import (
@@ -41,6 +47,10 @@ from dvsa_gym.scenarios.schema import (
 )
 
 __all__ = [
+    "FIELD_BOUNDS",
+    "MAX_DURATION",
+    "MAX_FREQUENCY",
+    "MAX_TORQUE",
     "SCHEMA_PATH",
     "NUM_PAPER_LEVELS",
     "ContactEvent",

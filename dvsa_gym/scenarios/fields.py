@@ -30,13 +30,48 @@ class ScenarioError(ValueError):
         return ScenarioError(f"{prefix}.{self.field}", self.problem)
 
 
+MAX_DURATION = 3600.0
+"""Bound of every scenario time and duration [s]: one hour. How many steps an episode may take
+is bounded separately, by ``TaskConfig.max_steps_per_episode`` (memory grows with it)."""
+MAX_TORQUE = 1e4
+"""Bound of |reference|, |offset|, |amplitude| and |disturbance| [Nm]: above the 7452 Nm that
+the stiffest ``paper`` level holds at the deflection limit (K_3 x 11.46 deg), so every physical
+torque fits, and far inside float32 (3.4e38), so no observation overflows."""
+MAX_FREQUENCY = 1e4
+"""Bound of every frequency [Hz]: the 10 kHz control rate (a sine above its Nyquist rate of
+5 kHz aliases; 10 kHz is left as the loosest round bound)."""
+MAX_PHASE = 1e3
+"""Bound of |phase| [rad]."""
+FIELD_BOUNDS: dict[str, tuple[float, str]] = {
+    "t": (MAX_DURATION, "s"),
+    "duration": (MAX_DURATION, "s"),
+    "value": (MAX_TORQUE, "Nm"),
+    "start": (MAX_TORQUE, "Nm"),
+    "to": (MAX_TORQUE, "Nm"),
+    "offset": (MAX_TORQUE, "Nm"),
+    "amplitude": (MAX_TORQUE, "Nm"),
+    "phase": (MAX_PHASE, "rad"),
+    "frequency": (MAX_FREQUENCY, "Hz"),
+    "f0": (MAX_FREQUENCY, "Hz"),
+    "f1": (MAX_FREQUENCY, "Hz"),
+}
+"""|value| bound and unit of each numeric scenario field (docs/scenarios.md, "Bounds")."""
+
+
 def _number(field: str, value: object) -> float:
-    """``value`` as a finite float; bools and non-numbers are refused."""
+    """``value`` as a finite float within its field's bound (:data:`FIELD_BOUNDS`); bools and
+    non-numbers are refused."""
     if isinstance(value, bool) or not isinstance(value, int | float | np.integer | np.floating):
         raise ScenarioError(field, f"must be a number, got {value!r}")
     value = float(value)
     if not math.isfinite(value):
         raise ScenarioError(field, f"must be finite, got {value!r}")
+    bound = FIELD_BOUNDS.get(field)
+    if bound is not None and abs(value) > bound[0]:
+        limit, unit = bound
+        symmetric = f"in [-{limit:g}, {limit:g}] {unit}"
+        allowed = f"<= {limit:g} {unit}" if unit in ("s", "Hz") else symmetric
+        raise ScenarioError(field, f"must be {allowed}, got {value!r}")
     return value
 
 
