@@ -10,6 +10,7 @@ from __future__ import annotations
 
 from pathlib import Path
 
+from agents.arc import ARC
 from agents.controller import Controller
 from agents.drc import DRC
 from agents.gain_scheduling import GainScheduledPID
@@ -17,7 +18,7 @@ from agents.pid import PID
 from dvsa_gym.observation import ObservationLayout
 from dvsa_gym.params import DVSAParams
 
-CONTROLLER_NAMES = ("pid", "gs", "drc", "drc-i")
+CONTROLLER_NAMES = ("pid", "gs", "drc", "drc-i", "arc")
 """Names accepted by :func:`make_controller`."""
 
 
@@ -32,7 +33,8 @@ def make_controller(
 
     Args:
         name: ``"pid"`` (one PID gain set), ``"gs"`` (gain-scheduled PID), ``"drc"``
-            (Deterministic Robust Control) or ``"drc-i"`` (DRC with integral action).
+            (Deterministic Robust Control), ``"drc-i"`` (DRC with integral action) or ``"arc"``
+            (Adaptive Robust Control, docs/controllers.md Eqs. C10-C17).
         params: nominal parameters (default: the ``paper`` preset).
         control_period: T [s].
         layout: observation index map (default: the env's default preview).
@@ -45,7 +47,17 @@ def make_controller(
         return GainScheduledPID.from_gains(params, control_period, layout, gains_path)
     if name in ("drc", "drc-i"):
         return DRC.from_gains(params, control_period, layout, gains_path, integral=name == "drc-i")
+    if name == "arc":
+        return ARC.from_gains(params, control_period, layout, gains_path)
     raise ValueError(f"unknown controller {name!r}; choose one of {list(CONTROLLER_NAMES)}")
 
 
-__all__ = ["CONTROLLER_NAMES", "Controller", "DRC", "GainScheduledPID", "PID", "make_controller"]
+__all__ = [
+    "ARC",
+    "CONTROLLER_NAMES",
+    "Controller",
+    "DRC",
+    "GainScheduledPID",
+    "PID",
+    "make_controller",
+]

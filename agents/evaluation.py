@@ -44,7 +44,7 @@ from dvsa_gym.params import DVSAParams
 from dvsa_gym.scenarios import Scenario, load_scenario
 from dvsa_gym.vector_env import DVSATorqueVectorEnv
 
-CLASSICAL_POLICIES = ("pid", "gs", "drc", "drc-i")
+CLASSICAL_POLICIES = ("pid", "gs", "drc", "drc-i", "arc")
 """Names of the classical controllers (:data:`agents.CONTROLLER_NAMES`)."""
 RESIDUAL_POLICY = "residual"
 """Name of the learned residual policy, loaded from :data:`DEFAULT_MODEL`."""

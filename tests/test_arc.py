@@ -1,0 +1,165 @@
+"""Specifications of the adaptive robust controller ``arc`` (agents/arc.py, docs/controllers.md
+Eqs. C10-C17), checked on the bare model."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from agents import make_controller
+from agents.arc import ARC, ESTIMATES, ARCSettings, parameter_bounds, sampled_loop_damping
+from agents.drc import DRC
+from agents.rollout import simulate
+from dvsa_gym.observation import ObservationLayout, observe
+from dvsa_gym.params import DVSAParams, NonIdealities
+from dvsa_gym.simulator import Simulator
+
+PARAMS = DVSAParams()
+DT = 1e-4
+LEVELS = np.arange(PARAMS.num_levels)
+
+
+class EstimateLog:
+    """Wraps a controller's law to record its estimates after every period."""
+
+    def __init__(self, controller: ARC) -> None:
+        self.controller = controller
+        self.history: list[np.ndarray] = []
+        law = controller._law
+
+        def logged(signals):
+            u = law(signals)
+            self.history.append(controller.estimates.copy())
+            return u
+
+        controller._law = logged
+
+    def array(self) -> np.ndarray:
+        return np.array(self.history)  # (steps, N, 6)
+
+
+def mismatched_plants() -> list[DVSAParams]:
+    """Plants at the corners of the +/-40 % box and beyond it (J_m x 0.5 is outside)."""
+    return [
+        PARAMS.replace(motor_inertia=PARAMS.motor_inertia * 0.6, load_damping=0.4697 * 1.4),
+        PARAMS.replace(motor_inertia=PARAMS.motor_inertia * 1.4, load_inertia=0.0225 * 0.6),
+        PARAMS.replace(motor_inertia=PARAMS.motor_inertia * 0.5, motor_damping=4.5356e-6 * 3),
+    ]
+
+
+def test_adaptation_keeps_every_estimate_inside_its_projection_bounds():
+    """Closed loop on mismatched plants with friction, sensor noise and a motor disturbance
+    four times the disturbance bound: the estimates never leave the box, and the disturbance
+    estimate reaches the bound it is pushed against and stops there (the projection, not
+    luck, holds it)."""
+    controller = make_controller("arc", PARAMS, DT)
+    log = EstimateLog(controller)
+    plants = mismatched_plants()
+    sims = [Simulator(p, NonIdealities.realistic(), DT, num_envs=LEVELS.size) for p in plants]
+    bound = controller.settings.disturbance_max
+    simulate(
+        controller,
+        sims,
+        lambda t: np.where(t < 0.05, 1.0, -0.5),
+        1500,
+        initial_level=np.tile(LEVELS, len(plants)),
+        motor_disturbance=-4 * bound,
+        rng=np.random.default_rng(3),
+    )
+    estimates = log.array()
+    lower, upper = parameter_bounds(PARAMS, controller.settings)
+    assert np.all(estimates >= lower - 1e-15)
+    assert np.all(estimates <= upper + 1e-15)
+    d = ESTIMATES.index("disturbance")
+    # d enters as +d in Eq. (C11); the plant's motor disturbance is -4 x bound.
+    np.testing.assert_array_equal(estimates[:, :, d].min(axis=0), -bound)
+
+
+def drc_equivalent(drc: DRC) -> ARC:
+    """ARC with DRC's gains and bounds, no adaptation, no friction or disturbance estimate."""
+    settings = ARCSettings(
+        fraction=drc.uncertainty.fraction,
+        friction_max=0.0,
+        disturbance_max=0.0,
+        remainder_bound=drc.uncertainty.disturbance_bound,
+        adaptation_scale=0.0,
+        prediction_horizon=0.0,
+    )
+    return ARC(PARAMS, DT, drc.level_gains, drc.robust_gain_max, settings)
+
+
+def test_without_adaptation_and_with_a_perfect_model_arc_commands_what_drc_commands():
+    """Same observations (a DRC closed loop: steps, a switch 1 -> 3 under load, ideal plant)
+    into DRC and into ARC without adaptation: the motor commands agree to rounding."""
+    drc = make_controller("drc", PARAMS, DT)
+    arc = drc_equivalent(drc)
+    assert arc.epsilon == pytest.approx(drc.epsilon, rel=1e-12)
+    sim = Simulator(PARAMS, NonIdealities.ideal(), DT, num_envs=2)
+    layout = ObservationLayout()
+    rngs = [np.random.default_rng(0), np.random.default_rng(1)]
+    sim.reset(rngs, initial_level=np.array([0, 1]))
+    drc.reset(2)
+    arc.reset(2)
+    preview = 1 + len(layout.preview_times)
+    worst = 0.0
+    for k in range(3000):
+        t = k * DT
+        reference = np.full((2, preview), 1.0 if t < 0.12 else 0.6)
+        requested = np.array([0, 1 if t < 0.1 else 3])
+        obs = observe(
+            layout, reference, sim.measure(rngs), sim.level, requested, sim.switch_progress
+        )
+        u_drc, level_drc = drc.act(obs)
+        u_arc, level_arc = arc.act(obs)
+        np.testing.assert_array_equal(level_arc, level_drc)
+        worst = max(worst, float(np.max(np.abs(u_arc - u_drc))))
+        sim.step(u_drc, level_drc)
+    assert sim.level[1] == 3, "the loaded switch 1 -> 3 must have happened"
+    assert worst < 1e-12
+
+
+def test_estimates_are_carried_over_a_stiffness_switch():
+    """Estimates are frozen while the stiffness moves and kept (not reset) when it arrives."""
+    controller = make_controller("arc", PARAMS, DT)
+    log = EstimateLog(controller)
+    sim = Simulator(PARAMS, NonIdealities.realistic(), DT, num_envs=1)
+    traj = simulate(
+        controller,
+        sim,
+        0.5,
+        2500,
+        initial_level=1,
+        requested_level=lambda t: np.where(t < 0.05, 1, 3),
+        rng=np.random.default_rng(0),
+    )
+    estimates = log.array()[:, 0, :]
+    switching = np.flatnonzero(np.diff(traj.level[:, 0]) != 0)
+    assert switching.size == 1, "the switch 1 -> 3 must complete"
+    started = controller.switch_events[0]
+    assert started == 1
+    # During the switch (switch progress > 0) nothing adapts; afterwards the row goes on from
+    # the same estimates instead of the nominal ones.
+    end = switching[0]
+    during = estimates[end - 900 : end]
+    assert np.all(during == during[0][None, :])
+    assert not np.allclose(estimates[end + 1], controller.initial)
+
+
+@pytest.mark.parametrize("kappa, stable", [(0.1, True), (0.25, True), (0.4, True), (1.0, False)])
+def test_sampled_e2_loop_damping_matches_its_roots(kappa, stable):
+    """z^2 - z + kappa: damping 1 for real roots, 0 at the unit circle (kappa = 1)."""
+    zeta = sampled_loop_damping(kappa)
+    roots = np.roots([1.0, -1.0, kappa])
+    assert (np.max(np.abs(roots)) < 1.0) == stable
+    if kappa <= 0.25:
+        assert zeta == 1.0
+    elif stable:
+        s = np.log(roots[0]) / DT
+        assert zeta == pytest.approx(-s.real / abs(s), rel=1e-9)
+
+
+def test_settings_errors_name_the_field_and_range():
+    with pytest.raises(ValueError, match=r"ARCSettings.fraction must be in \[0.0, 0.99\]"):
+        ARCSettings(fraction=1.5)
+    with pytest.raises(ValueError, match="adaptation_weights must hold 6"):
+        ARCSettings(adaptation_weights=(1.0,))
