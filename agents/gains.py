@@ -40,13 +40,20 @@ def load_gains(
     params: DVSAParams | None = None,
     control_period: float | None = None,
 ) -> dict:
-    """The gains file as a dict; warns when it was designed for other params or period."""
+    """The gains file as a dict; warns when it was designed for other params or period.
+
+    A parameter the file does not record (a field added after the design, such as
+    ``joint_torque_limit``, which only ends episodes) is taken as unchanged."""
     path = Path(path) if path is not None else GAINS_PATH
     if not path.exists():
         raise FileNotFoundError(f"no designed gains at {path}; run `{REGENERATE}` to create them")
     data = _read(str(path.resolve()), path.stat().st_mtime_ns)
     design = data.get("design", {})
-    if params is not None and design.get("params") != params_record(params):
+    recorded = design.get("params")
+    current = params_record(params) if params is not None else None
+    if current is not None and (
+        recorded is None or any(recorded.get(k, v) != v for k, v in current.items())
+    ):
         warnings.warn(
             f"gains in {path} were designed for other parameters; run `{REGENERATE}` for these",
             stacklevel=3,

@@ -371,6 +371,7 @@ def step_episodes(
     windows,
     has_contact_events,
     deflection_limit,
+    joint_torque_limit,
     reward_weights,
     reward,
     terminated,
@@ -388,8 +389,9 @@ def step_episodes(
     r = -min(|tau - tau_ref| / tau_s, 1) - c_u (u / tau_max)^2 - c_b [refused]   (Eq. R1)
 
     with the true torque tau and the reference at the same instant. Terminated: |z_1| beyond
-    ``deflection_limit`` or a non-finite state; a termination adds the worst step reward for
-    every step left (Eq. R2) and is never also a truncation. Truncated: the scenario's end.
+    ``deflection_limit``, the true |tau| beyond ``joint_torque_limit`` or a non-finite state; a
+    termination adds the worst step reward for every step left (Eq. R2) and is never also a
+    truncation. Truncated: the scenario's end.
 
     Args:
         motor_action: normalized motor commands a, (N,).
@@ -401,6 +403,7 @@ def step_episodes(
             ``window_start[i] + c``.
         has_contact_events: apply the window's contact state (else contact stays as it is).
         deflection_limit: |z_1| [rad] beyond which the episode terminates.
+        joint_torque_limit: true |tau| = |K z_1| [Nm] beyond which the episode terminates.
         reward_weights: (tau_s, c_u, c_b, worst_step_reward) of Eqs. (R1), (R2).
         joints, tables, constants: the simulator's tuples (module docstring).
     """
@@ -445,7 +448,11 @@ def step_episodes(
             and math.isfinite(state[i, TH_L])
             and math.isfinite(state[i, W_L])
         )
-        ended = abs(truth[1, i]) > deflection_limit or not finite
+        ended = (
+            abs(truth[1, i]) > deflection_limit
+            or abs(truth[0, i]) > joint_torque_limit
+            or not finite
+        )
         terminated[i] = ended
         truncated[i] = step_count[i] >= max_steps[i] and not ended
         if ended:

@@ -71,6 +71,14 @@ class DVSAParams:
     used only when motor saturation is on). Our choice (D4), typical of a small BLDC motor."""
     deflection_limit: float = 11.46 * DEG
     """|z_1| limit [rad], mechanical range of deflection. Table 1: 0 to 11.46 deg."""
+    joint_torque_limit: float = PAPER_STIFFNESS_MIN * 11.46 * DEG
+    """|tau| rating [Nm] of the flexure and the parts in its torque path (lever pins, output
+    shaft), the same at every level: 41.4 Nm = 3.61 Nm/deg x 11.46 deg, the torque at the end of
+    Table 1's deflection range at the softest level, the one the frame is designed to reach. Not
+    in the paper; our argument (docs/model.md, "Joint torque rating"): inserting the blocks
+    stiffens the beams but does not strengthen the pins and shaft, so a stiff level must not
+    carry more torque than the soft one is built for. Without it the deflection limit alone
+    allowed 7452 Nm at level 3."""
     switch_duration: float = 0.1
     """T_sw [s], time for a stiffness change (block in or out). Sec. 2.1 and Table 1."""
     switch_deflection_threshold: float = 0.05 * DEG
@@ -89,6 +97,7 @@ class DVSAParams:
             "motor_torque_limit": self.motor_torque_limit,
             "motor_no_load_speed": self.motor_no_load_speed,
             "deflection_limit": self.deflection_limit,
+            "joint_torque_limit": self.joint_torque_limit,
             "switch_duration": self.switch_duration,
             "switch_deflection_threshold": self.switch_deflection_threshold,
         }

@@ -167,6 +167,7 @@ class Task:
             WORST_STEP_REWARD,
         )
         self._deflection_limit = float(self.params.deflection_limit)
+        self._joint_torque_limit = float(self.params.joint_torque_limit)
 
     def _episodes(self) -> tuple:
         """The per-row episode arrays in the order of :mod:`dvsa_gym.kernels`."""
@@ -260,6 +261,7 @@ class Task:
                 self._windows,
                 self._has_contact_events,
                 self._deflection_limit,
+                self._joint_torque_limit,
                 self._reward_weights,
                 reward,
                 terminated,

@@ -163,3 +163,31 @@ def test_settings_errors_name_the_field_and_range():
         ARCSettings(fraction=1.5)
     with pytest.raises(ValueError, match="adaptation_weights must hold 6"):
         ARCSettings(adaptation_weights=(1.0,))
+
+
+# ---------------------------------------------------------------- joint torque rating
+@pytest.mark.parametrize("level", LEVELS)
+def test_torque_rating_terminates_at_the_documented_torque_at_every_level(level):
+    """Deflections preloaded to 0.85 ... 1.35 x the rating at rest: exactly the rows whose true
+    torque after the step exceeds 41.4 Nm (3.61 Nm/deg x 11.46 deg) end as terminated, and the
+    deflection limit alone would not have ended them at the stiff levels."""
+    from dvsa_gym.vector_env import DVSATorqueVectorEnv
+
+    rating = 3.61 * 11.46  # Nm: Nm/deg x deg, Table 1
+    assert PARAMS.joint_torque_limit == pytest.approx(rating, rel=1e-12)
+    fractions = np.linspace(0.85, 1.35, 26)
+    n = fractions.size
+    env = DVSATorqueVectorEnv(num_envs=n, scenario=f"step-{level}", nonidealities="ideal")
+    env.reset(seed=0)
+    sim = env.task.sim
+    K = PARAMS.level_stiffness[level]
+    sim.state[:] = 0.0
+    sim.state[:, 0] = PARAMS.gear_ratio * fractions * rating / K  # theta_m: z_1 = tau / K
+    action = {"motor": np.zeros((n, 1), dtype=np.float32), "stiffness": np.full(n, level)}
+    _, _, terminated, truncated, info = env.step(action)
+    over = np.abs(info["torque"]) > rating
+    assert over.any() and (~over).any(), "the preloads must straddle the rating"
+    np.testing.assert_array_equal(terminated, over)
+    assert not truncated.any()
+    if level > 0:
+        assert np.all(np.abs(info["deflection"]) < PARAMS.deflection_limit)
