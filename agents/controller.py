@@ -52,6 +52,17 @@ deflection over the threshold (4.4e-4 rad of margin) between measurement and the
 check."""
 
 
+SWITCH_RATE_FRACTION = 0.5
+"""Fraction of ``switch_deflection_threshold`` that the deflection may travel during the first
+stage of a switch (``switch_duration / switch_stages``, 10 ms) at the measured rate: a request
+is sent only while also |z_2| < SWITCH_RATE_FRACTION * threshold / stage time (0.044 rad/s
+with the paper preset). Our choice (docs/model.md, decision D7): the mechanism checks the
+deflection only, so a deflection passing through zero mid-swing would pass its check; this
+keeps every supervisor from starting a switch during an oscillation (at Fig. 8's 48 Hz,
++/- 24 Nm limit cycle |z_2| is 35 rad/s at the zero crossing), while a joint at rest or
+holding a load (|z_2| = noise, 1e-3 rad/s) switches as before."""
+
+
 @dataclass
 class Signals:
     """What a control law sees in one period, arrays of shape (N,), SI units.
@@ -225,7 +236,12 @@ class Controller:
 
         if switching.any() or (requested != level).any() or self.phase.any():
             reference_in = self._supervise(
-                reference, level, requested, switching, deflection, obs[:, L.torque]
+                reference,
+                level,
+                requested,
+                switching,
+                self._quiet(deflection, obs[:, L.deflection_rate]),
+                obs[:, L.torque],
             )
         else:  # every row tracks and nothing is requested: the supervisor has nothing to do
             reference_in = reference
@@ -256,10 +272,9 @@ class Controller:
         limit = self.motor_torque_limit
         motor = np.minimum(np.maximum(motor, -limit), limit)
         self.prefilter.step(reference_in, bandwidth)
+        quiet = self._quiet(deflection, obs[:, L.deflection_rate])
         level_request = np.where(
-            (self.phase == SWITCH) & (switching | (np.abs(deflection) < self._margin_deflection)),
-            self.switch_target,
-            level,
+            (self.phase == SWITCH) & (switching | quiet), self.switch_target, level
         )
         return motor, level_request.astype(np.intp)
 
@@ -280,17 +295,31 @@ class Controller:
     def _margin_deflection(self) -> float:
         return UNLOAD_MARGIN * self.params.switch_deflection_threshold
 
+    @property
+    def switch_rate_limit(self) -> float:
+        """|z_2| [rad/s] below which a switch may be requested (:data:`SWITCH_RATE_FRACTION`)."""
+        p = self.params
+        stage_time = p.switch_duration / p.switch_stages
+        return SWITCH_RATE_FRACTION * p.switch_deflection_threshold / stage_time
+
+    def _quiet(self, deflection: np.ndarray, deflection_rate: np.ndarray) -> np.ndarray:
+        """Rows whose joint may start a switch: |z_1| below the margin and |z_2| below
+        :attr:`switch_rate_limit` (unloaded and not swinging through zero)."""
+        return (np.abs(deflection) < self._margin_deflection) & (
+            np.abs(deflection_rate) < self.switch_rate_limit
+        )
+
     def _supervise(
         self,
         reference: np.ndarray,
         level: np.ndarray,
         requested: np.ndarray,
         switching: np.ndarray,
-        deflection: np.ndarray,
+        free: np.ndarray,
         torque: np.ndarray,
     ) -> np.ndarray:
-        """Update the phase of every row; returns the prefilter input [Nm] (N,)."""
-        free = np.abs(deflection) < self._margin_deflection
+        """Update the phase of every row; returns the prefilter input [Nm] (N,). ``free``: the
+        rows that may start a switch now (:meth:`_quiet`)."""
         phase = self.phase
         # A switch that runs while we were not in SWITCH (e.g. started before a reset).
         adopt = switching & (phase != SWITCH)

@@ -191,3 +191,40 @@ def test_torque_rating_terminates_at_the_documented_torque_at_every_level(level)
     assert not truncated.any()
     if level > 0:
         assert np.all(np.abs(info["deflection"]) < PARAMS.deflection_limit)
+
+
+# ---------------------------------------------------------------- switch rule (decision D7)
+@pytest.mark.parametrize("name", ["pid", "gs", "drc", "drc-i", "arc"])
+def test_no_supervisor_starts_a_switch_while_the_joint_oscillates(name):
+    """The pid Fig. 8 case under +/-30 % parameters: a 48 Hz, +/-24 Nm oscillation at level 0
+    while the stiffest level is requested. The deflection passes through zero twice a period
+    (where the mechanism alone would accept a request), yet no supervisor sends it; once the
+    joint is at rest the request goes out."""
+    controller = make_controller(name, PARAMS, DT)
+    layout = ObservationLayout()
+    K = PARAMS.level_stiffness[0]
+    amplitude = 24.0 / K  # rad
+    omega = 2 * np.pi * 48.0
+    controller.reset(1)
+    obs = np.zeros((1, layout.size))
+    obs[0, layout.stiffness_level] = 0
+    obs[0, layout.requested_level] = 3
+    requests = []
+    crossings = 0
+    for k in range(2000):  # 0.2 s of oscillation, then at rest
+        t = k * DT
+        swinging = t < 0.1
+        z1 = amplitude * np.sin(omega * t) if swinging else 0.0
+        z2 = amplitude * omega * np.cos(omega * t) if swinging else 0.0
+        crossings += swinging and abs(z1) < 0.5 * PARAMS.switch_deflection_threshold
+        obs[0, list(layout.reference_columns())] = 0.0
+        obs[0, layout.torque] = K * z1
+        obs[0, layout.deflection] = z1
+        obs[0, layout.deflection_rate] = z2
+        obs[0, layout.motor_velocity] = PARAMS.gear_ratio * z2
+        _, level = controller.act(obs)
+        requests.append(int(level[0]))
+    requests = np.array(requests)
+    assert crossings > 0, "the oscillation must pass through the mechanism's deflection window"
+    assert np.all(requests[:1000] == 0)
+    assert np.any(requests[1000:] == 3)
