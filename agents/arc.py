@@ -88,10 +88,12 @@ class ARCSettings:
     and is unstable at kappa = 1 (docs/controllers.md, "ARC: sampling")."""
     robust_share: float = 0.5
     """k_s,max / (k_2 + k_s,max) [-] when k_2 must be reduced to satisfy Eq. (C15)."""
-    adaptation_pole: float = 30.0
+    adaptation_pole: float = 300.0
     """p_d [rad/s] of Eq. (C16): the pole that the disturbance estimate adds, as an integral
-    action would. Far below every level's e_1 pole k_1 (128 ... 3565 rad/s), so the estimates
-    do not wind up on the sampled transient of a step (docs/controllers.md, "ARC")."""
+    action would. Measured trade-off (docs/controllers.md, "ARC"): 30 rad/s leaves the 5 Hz
+    motor ripple and the 0.2 Nm load step of the disturbance scenarios unrejected (family IAE
+    3x gs), 300 rad/s rejects them without overshoot on the ideal steps and without raising
+    the noise (benchmarks/arc_sampling.py)."""
     adaptation_weights: tuple[float, ...] = (0.02, 0.3, 0.0, 0.3, 0.2, 1.0)
     """w_i [-] of Eq. (C17), one per entry of ESTIMATES: how fast each estimate moves relative
     to d^ at the operating point. theta_2 = N B_m (9e-5 Nm s/rad) is too small to matter and

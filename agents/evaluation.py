@@ -589,8 +589,35 @@ EPISODE_KEYS = (
     "duration_s",
     "steps",
     "step_segments",
+    "limit_cycle_nm",
+    "limit_cycle",
 )
 """Scalar keys of ``metrics`` (docs/metrics.md, "Per episode"), in table order."""
+
+LIMIT_CYCLE_THRESHOLD = 0.1
+"""a_lc [Nm] above which ``limit_cycle`` is flagged (Eq. E12): 10 % of the paper's 1 Nm step,
+about three times the noise-driven error oscillation of the classical controllers on the
+nominal realistic plant (at most 0.045 Nm, ``gs`` at level 3)."""
+LIMIT_CYCLE_MIN_SEGMENT = 0.05
+"""Shortest constant-reference segment [s] that Eq. (E12) looks at (its second half, 25 ms,
+holds at least one period of the slowest loop oscillation of interest, 48 Hz)."""
+
+
+def limit_cycle_amplitude(t: np.ndarray, error: np.ndarray, segments: Sequence[dict]) -> float:
+    """Eq. (E12): the largest sqrt(2) x standard deviation of the error over the second half
+    of a step or hold segment of at least LIMIT_CYCLE_MIN_SEGMENT [Nm]; 0 without one."""
+    amplitude = 0.0
+    for s in segments:
+        lo, hi = s["start"], s["stop"]
+        if (
+            s["kind"] not in CONSTANT_KINDS
+            or hi - lo < 2
+            or t[hi - 1] - t[lo] < LIMIT_CYCLE_MIN_SEGMENT
+        ):
+            continue
+        window = error[(lo + hi) // 2 : hi]
+        amplitude = max(amplitude, math.sqrt(2.0) * float(np.std(window)))
+    return amplitude
 
 
 def episode_metrics(
@@ -606,7 +633,8 @@ def episode_metrics(
     u = episode.motor_torque[1:].astype(np.float64)  # u_1 ... u_K, the applied torques
 
     segments = []
-    for s in split_segments(t, r, episode.stiffness_level, scenario):
+    pieces = split_segments(t, r, episode.stiffness_level, scenario)
+    for s in pieces:
         lo, hi = s["start"], s["stop"]
         entry: dict[str, Any] = {key: s.get(key) for key in SEGMENT_KEYS}
         entry.update(
@@ -636,6 +664,7 @@ def episode_metrics(
         return max(values) if values else None
 
     settled = all(s["settled"] for s in steps) if steps else None
+    cycle = limit_cycle_amplitude(t, error, pieces)
     metrics = {
         "rise_time_s": worst("rise_time_s"),
         "settling_time_s": worst("settling_time_s") if settled else None,
@@ -659,6 +688,8 @@ def episode_metrics(
         "duration_s": duration,
         "steps": int(t.size - 1),
         "step_segments": len(steps),
+        "limit_cycle_nm": cycle,
+        "limit_cycle": cycle > LIMIT_CYCLE_THRESHOLD,
         "segments": segments,
     }
     return metrics
@@ -837,6 +868,7 @@ def summarize(
         row["unsettled"] = sum(1 for m in members if m["metrics"]["settled"] is False)
         row["refused"] = sum(1 for m in members if m["metrics"]["refused_switch"])
         row["violations"] = sum(1 for m in members if m["metrics"]["limit_violation"])
+        row["cycles"] = sum(1 for m in members if m["metrics"].get("limit_cycle"))
         unloads = [m["metrics"]["unloads"] for m in members if m["metrics"]["unloads"] is not None]
         row["unloads"] = float(np.mean(unloads)) if unloads else None
         rows.append(row)
@@ -848,7 +880,7 @@ def _table(
 ) -> tuple[list, list]:
     header = [*by, "policy", "n"]
     header += [title for _, title, _ in SUMMARY_METRICS]
-    header += ["unsettled", "refused", "violations", "unloads"]
+    header += ["unsettled", "refused", "violations", "cycles", "unloads"]
     body = []
     for row in summarize(records, by):
         cells = [str(row[k]) for k in by] + [row["policy"], str(row["episodes"])]
@@ -862,6 +894,7 @@ def _table(
                     text += " *"
                 cells.append(text)
         cells += [str(row["unsettled"]), str(row["refused"]), str(row["violations"])]
+        cells.append(str(row["cycles"]))
         cells.append(_fmt(row["unloads"]))
         body.append(cells)
     return header, body

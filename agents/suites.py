@@ -14,6 +14,8 @@ The suites (sizes and run times in docs/metrics.md, "Suites"):
 - ``robustness``: +/-30 % randomized parameters (``"training"``) on the same five scenarios,
   and the ``-disturbance`` and ``-contact`` variants, realistic.
 - ``benchmark``: the final table, realistic (:func:`benchmark`).
+- ``robustness-40``: J_m, J_l, B_m, B_l x0.6 and x1.4 and 64 +/-40 % draws per level on the
+  step scenarios, realistic (:func:`robustness_40`).
 - ``validation``: the benchmark's cases on other seeds, the suite ``train.py`` selects models
   on (:func:`validation`).
 
@@ -192,6 +194,48 @@ def robustness() -> tuple[EvalCase, ...]:
     return tuple(cases)
 
 
+WIDE_MISMATCH_FACTORS = (0.6, 1.4)
+"""Plant/nominal ratios of the ``robustness-40`` suite (issue 13's floors for ``arc``)."""
+WIDE_RANDOMIZED_SEEDS = tuple(range(64))
+"""Plant draws per level of the ``robustness-40`` suite."""
+
+
+def robustness_40() -> tuple[EvalCase, ...]:
+    """Realistic sensors and friction on ``step-0`` ... ``step-3``: J_m, J_l, B_m, B_l each
+    x0.6 and x1.4, one at a time (one seed), and 64 draws of all four within +/- 40 % per level
+    (K nominal). Wider than the +/- 30 % the DRC design assumes."""
+    cases = []
+    for symbol, field_name in MISMATCH_FIELDS.items():
+        for factor in WIDE_MISMATCH_FACTORS:
+            plant = NOMINAL.replace(**{field_name: getattr(NOMINAL, field_name) * factor})
+            label = f"{symbol} x{factor:g}"
+            for scenario in STEP_SCENARIOS:
+                cases.append(
+                    EvalCase(
+                        name=f"{scenario} [{label}]",
+                        scenario=scenario,
+                        family="mismatch",
+                        plant=plant,
+                        plant_label=label,
+                        nonidealities="realistic",
+                        seeds=(0,),
+                    )
+                )
+    wide = NonIdealities.realistic(param_randomization=0.4, stiffness_randomization=0.0)
+    cases += [
+        EvalCase(
+            name=f"{s} [random +/-40 %]",
+            scenario=s,
+            family="randomized",
+            plant_label="random +/-40 %",
+            nonidealities=wide,
+            seeds=WIDE_RANDOMIZED_SEEDS,
+        )
+        for s in STEP_SCENARIOS
+    ]
+    return tuple(cases)
+
+
 def _benchmark_families(
     noisy_seeds: Sequence[int], randomized_seeds: Sequence[int]
 ) -> tuple[EvalCase, ...]:
@@ -239,6 +283,7 @@ SUITES: Mapping[str, Callable[[], tuple[EvalCase, ...]]] = {
     "robustness": robustness,
     "benchmark": benchmark,
     "validation": validation,
+    "robustness-40": robustness_40,
 }
 """Suite name -> the function that builds its cases."""
 

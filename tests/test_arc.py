@@ -228,3 +228,18 @@ def test_no_supervisor_starts_a_switch_while_the_joint_oscillates(name):
     assert crossings > 0, "the oscillation must pass through the mechanism's deflection window"
     assert np.all(requests[:1000] == 0)
     assert np.any(requests[1000:] == 3)
+
+
+# ---------------------------------------------------------------- limit-cycle metric (E12)
+def test_limit_cycle_metric_flags_a_sustained_oscillation_and_passes_a_clean_step():
+    from agents.evaluation import LIMIT_CYCLE_THRESHOLD, limit_cycle_amplitude
+
+    t = np.arange(10001) * DT
+    segments = [{"start": 0, "stop": t.size, "kind": "step"}]
+    rng = np.random.default_rng(0)
+    settled = np.exp(-t / 0.005) * -1.0 + 0.02 * rng.standard_normal(t.size)  # step + noise
+    cycling = settled + 0.3 * np.sin(2 * np.pi * 1700 * t)  # the 1.7 kHz limit cycle
+    assert limit_cycle_amplitude(t, settled, segments) < LIMIT_CYCLE_THRESHOLD
+    assert limit_cycle_amplitude(t, cycling, segments) == pytest.approx(0.3, rel=0.05)
+    ramp = [{"start": 0, "stop": t.size, "kind": "ramp"}]
+    assert limit_cycle_amplitude(t, cycling, ramp) == 0.0  # only constant references count
