@@ -123,7 +123,8 @@ class DVSATorqueEnv(gym.Env):
     ``self.np_random``; ``scenario="random"`` draws a new scenario per episode the same way.
 
     ## Episode End
-    Terminated: |deflection| beyond 11.46 deg (Table 1) or a non-finite state. Truncated: the
+    Terminated: |deflection| beyond 11.46 deg (Table 1), the true |joint torque| beyond the
+    41.4 Nm rating (``DVSAParams.joint_torque_limit``) or a non-finite state. Truncated: the
     scenario's duration is reached.
 
     ## Arguments
@@ -135,7 +136,8 @@ class DVSATorqueEnv(gym.Env):
     ``switch_blocked``. ``env.unwrapped.params`` is the :class:`DVSAParams`.
 
     ## Version History
-    * v0: initial release.
+    * v0: initial release. Later (issue 13, same id): episodes also terminate on the joint
+      torque rating; before it a stiff level could carry up to 7452 Nm.
     """
 
     metadata = {"render_modes": ["rgb_array"], "render_fps": 10}
