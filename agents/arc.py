@@ -100,6 +100,10 @@ class ARCSettings:
     is not adapted; theta_0 multiplies the noisy z_2d' and adapts slowly."""
     adaptation_scale: float = 1.0
     """Common factor on Gamma (1 = Eq. C16; 0 switches adaptation off)."""
+    normalized: bool = True
+    """Divide Gamma_i by max(1, (phi_i / phi_i*)^2) (Eq. C17): no estimate adapts faster than
+    at the operating point phi*. Without it a 5 Nm hold at level 3 adapts theta_1 and theta_3
+    25 times faster than a 1 Nm hold, and passes that much more noise on."""
     design_torque: float = 1.0
     """tau* [Nm] of the operating point phi* of Eq. (C17) and of epsilon (Eq. C9)."""
     prediction_horizon: float = 1.0
@@ -329,6 +333,8 @@ class ARC(Controller):
         # Eq. (C13): projected adaptation, frozen while saturated against the update's effect
         # (a larger d^ lowers u) and while the stiffness moves.
         gamma = self.adaptation_rates(k1, k2)
+        if self.settings.normalized:
+            gamma = gamma / np.maximum(1.0, (phi / self.regressor_scale) ** 2)
         limit = self.motor_torque_limit
         update = self.control_period * gamma * phi * e2[:, None]
         effect = -update * phi  # sign of the change of u_a that the update causes
