@@ -30,7 +30,8 @@ lumps d_m, the load disturbance -theta_0 d_l / J_n and the steady contact term) 
 
     \\Gamma_d = p_d (k_2 + k_{s0})                      \\qquad (C16)
 
-    \\Gamma_i = w_i \\Gamma_d / \\varphi_i^{*2}                                \\qquad (C17)
+    \\Gamma_i = w_i \\Gamma_d / (\\varphi_i^{*2} \\max(1, (\\varphi_i / \\varphi_i^*)^2))
+    \\qquad (C17)
 
 Eq. (C13) is the discrete form of the discontinuous projection Proj(Gamma phi e_2) for a
 diagonal Gamma: a component at its bound stops moving outwards, so every estimate stays in
@@ -92,8 +93,8 @@ class ARCSettings:
     """p_d [rad/s] of Eq. (C16): the pole that the disturbance estimate adds, as an integral
     action would. Measured trade-off (docs/controllers.md, "ARC"): 30 rad/s leaves the 5 Hz
     motor ripple and the 0.2 Nm load step of the disturbance scenarios unrejected (family IAE
-    3x gs), 300 rad/s rejects them without overshoot on the ideal steps and without raising
-    the noise (benchmarks/arc_sampling.py)."""
+    3x gs), 300 rad/s rejects them without overshoot on the ideal steps, at 1.1-1.6x the noise
+    of 30 rad/s in a 1 Nm hold (benchmarks/arc_sampling.py)."""
     adaptation_weights: tuple[float, ...] = (0.02, 0.3, 0.0, 0.3, 0.2, 1.0)
     """w_i [-] of Eq. (C17), one per entry of ESTIMATES: how fast each estimate moves relative
     to d^ at the operating point. theta_2 = N B_m (9e-5 Nm s/rad) is too small to matter and
