@@ -150,6 +150,7 @@ def floors_section(records: Sequence[Mapping]) -> str:
         ("drc", 50, 1.0, True),
         ("drc-i", 50, 1.0, True),
         ("gs", 20, 2.0, False),
+        ("arc", 10, 1.0, True),
     ):
         s = max(settle_ms(records, policy, x) for x in STEPS)
         o = max(overshoot(records, policy, x) for x in STEPS)
@@ -171,7 +172,7 @@ def mismatch_section(records: Sequence[Mapping]) -> str:
         "| floor: OS <= 5 %, final error <= 2 % |",
         "|---|---|---|---|---|",
     ]
-    for policy in ("drc", "drc-i"):
+    for policy in ("drc", "drc-i", "arc"):
         mine = select(records, policy=policy)
         os_ = worst(metric(mine, "overshoot_pct"))
         final = worst(metric(mine, "steady_state_error")) * 100.0
