@@ -174,6 +174,8 @@ def mismatch_section(records: Sequence[Mapping]) -> str:
     ]
     for policy in ("drc", "drc-i", "arc"):
         mine = select(records, policy=policy)
+        if not mine:  # stored records from before the policy existed (--learned-only)
+            continue
         os_ = worst(metric(mine, "overshoot_pct"))
         final = worst(metric(mine, "steady_state_error")) * 100.0
         stable = not any(r["metrics"]["limit_violation"] for r in mine)
@@ -328,7 +330,10 @@ def main() -> None:
         else:
             step_mismatch = tuple(c for c in mismatch() if c.scenario != "paper-application")
             mismatch_records, _, _ = evaluate(
-                policies(["drc", "drc-i"]), shrink(step_mismatch), show_progress=True, keep={}
+                policies(["drc", "drc-i", "arc"]),
+                shrink(step_mismatch),
+                show_progress=True,
+                keep={},
             )
             write_records(mismatch_records, RECORDS / "mismatch.json")
             bench_records, _, _ = evaluate(
