@@ -14,6 +14,7 @@ CLIs. :func:`make_controller` is re-exported here, where the docs name it.
 from __future__ import annotations
 
 from agents.classical import (
+    ARC,
     CONTROLLER_NAMES,
     DRC,
     PID,
@@ -22,4 +23,12 @@ from agents.classical import (
     make_controller,
 )
 
-__all__ = ["CONTROLLER_NAMES", "Controller", "DRC", "GainScheduledPID", "PID", "make_controller"]
+__all__ = [
+    "ARC",
+    "CONTROLLER_NAMES",
+    "Controller",
+    "DRC",
+    "GainScheduledPID",
+    "PID",
+    "make_controller",
+]

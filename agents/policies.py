@@ -18,7 +18,7 @@ from agents.evaluation.runner import CONTROL_PERIOD
 from agents.evaluation.suites import NOMINAL
 from dvsa_gym.params import DVSAParams
 
-CLASSICAL_POLICIES = ("pid", "gs", "drc", "drc-i")
+CLASSICAL_POLICIES = ("pid", "gs", "drc", "drc-i", "arc")
 """Names of the classical controllers (:data:`agents.CONTROLLER_NAMES`)."""
 RESIDUAL_POLICY = "residual"
 """Name of the learned residual policy, loaded from :data:`DEFAULT_MODEL`."""

@@ -43,7 +43,7 @@ ROOT = Path(__file__).resolve().parents[1]
 DOCS = ROOT / "docs"
 FIGURES = DOCS / "figures"
 RECORDS = DOCS / "results"
-CLASSICAL = ("pid", "gs", "drc", "drc-i")
+CLASSICAL = ("pid", "gs", "drc", "drc-i", "arc")
 LEARNED = {"residual": ROOT / "models" / "residual", "pure-rl": ROOT / "models" / "pure-rl"}
 COMMAND = "python benchmarks/results.py"
 STEPS = tuple(f"step-{level}" for level in range(4))
@@ -151,6 +151,7 @@ def floors_section(records: Sequence[Mapping]) -> str:
         ("drc", 50, 1.0, True),
         ("drc-i", 50, 1.0, True),
         ("gs", 20, 2.0, False),
+        ("arc", 10, 1.0, True),
     ):
         s = max(settle_ms(records, policy, x) for x in STEPS)
         o = max(overshoot(records, policy, x) for x in STEPS)
@@ -172,8 +173,10 @@ def mismatch_section(records: Sequence[Mapping]) -> str:
         "| floor: OS <= 5 %, final error <= 2 % |",
         "|---|---|---|---|---|",
     ]
-    for policy in ("drc", "drc-i"):
+    for policy in ("drc", "drc-i", "arc"):
         mine = select(records, policy=policy)
+        if not mine:  # stored records from before the policy existed (--learned-only)
+            continue
         os_ = worst(metric(mine, "overshoot_pct"))
         final = worst(metric(mine, "steady_state_error")) * 100.0
         stable = not any(r["metrics"]["limit_violation"] for r in mine)
@@ -328,7 +331,10 @@ def main() -> None:
         else:
             step_mismatch = tuple(c for c in mismatch() if c.scenario != "paper-application")
             mismatch_records, _, _ = evaluate(
-                policies(["drc", "drc-i"]), shrink(step_mismatch), show_progress=True, keep={}
+                policies(["drc", "drc-i", "arc"]),
+                shrink(step_mismatch),
+                show_progress=True,
+                keep={},
             )
             write_records(mismatch_records, RECORDS / "mismatch.json")
             bench_records, _, _ = evaluate(

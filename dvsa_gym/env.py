@@ -161,7 +161,8 @@ class DVSATorqueEnv(gym.Env):
     ``self.np_random``; ``scenario="random"`` draws a new scenario per episode the same way.
 
     ## Episode End
-    Terminated: |deflection| beyond 11.46 deg (Table 1) or a non-finite state. Truncated: the
+    Terminated: |deflection| beyond 11.46 deg (Table 1), the true |joint torque| beyond the
+    41.4 Nm rating (``DVSAParams.joint_torque_limit``) or a non-finite state. Truncated: the
     scenario's duration is reached.
 
     ## Arguments
@@ -177,7 +178,8 @@ class DVSATorqueEnv(gym.Env):
     * v0: initial release.
     * v0 (dvsa-gym 0.2): every argument and action checked (ranges, exact shapes, numeric
       only, no unknown keys; ``ResetNeeded`` before ``reset()``), finite observation bounds,
-      ``max_steps_per_episode``; the dynamics are unchanged.
+      ``max_steps_per_episode``; episodes also terminate on the joint torque rating (before,
+      a stiff level could carry up to 7452 Nm).
     """
 
     metadata = {"render_modes": ["rgb_array"], "render_fps": 10}

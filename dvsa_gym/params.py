@@ -45,6 +45,7 @@ PARAM_RANGES: dict[str, tuple[float, float, bool]] = {
     "motor_torque_limit": (0.0, 100.0, True),  # Nm; ours 0.5
     "motor_no_load_speed": (0.0, 1e5, True),  # rad/s; ours 600
     "deflection_limit": (0.0, math.pi / 2, True),  # rad; paper 11.46 deg
+    "joint_torque_limit": (0.0, 1e5, True),  # Nm; ours 41.4 (docs/model.md)
     "switch_duration": (1e-3, 10.0, False),  # s; paper 0.1
     "switch_deflection_threshold": (0.0, math.pi / 2, True),  # rad; ours 0.05 deg
 }
@@ -118,6 +119,14 @@ class DVSAParams:
     used only when motor saturation is on). Our choice (D4), typical of a small BLDC motor."""
     deflection_limit: float = 11.46 * DEG
     """|z_1| limit [rad], mechanical range of deflection. Table 1: 0 to 11.46 deg."""
+    joint_torque_limit: float = PAPER_STIFFNESS_MIN * 11.46 * DEG
+    """|tau| rating [Nm] of the flexure and the parts in its torque path (lever pins, output
+    shaft), the same at every level: 41.4 Nm = 3.61 Nm/deg x 11.46 deg, the torque at the end of
+    Table 1's deflection range at the softest level, the one the frame is designed to reach. Not
+    in the paper; our argument (docs/model.md, "Joint torque rating"): inserting the blocks
+    stiffens the beams but does not strengthen the pins and shaft, so a stiff level must not
+    carry more torque than the soft one is built for. Without it the deflection limit alone
+    allowed 7452 Nm at level 3."""
     switch_duration: float = 0.1
     """T_sw [s], time for a stiffness change (block in or out). Sec. 2.1 and Table 1."""
     switch_deflection_threshold: float = 0.05 * DEG

@@ -63,6 +63,7 @@ def summarize(
         row["unsettled"] = sum(1 for m in members if m["metrics"]["settled"] is False)
         row["refused"] = sum(1 for m in members if m["metrics"]["refused_switch"])
         row["violations"] = sum(1 for m in members if m["metrics"]["limit_violation"])
+        row["cycles"] = sum(1 for m in members if m["metrics"].get("limit_cycle"))
         unloads = [m["metrics"]["unloads"] for m in members if m["metrics"]["unloads"] is not None]
         row["unloads"] = float(np.mean(unloads)) if unloads else None
         rows.append(row)
@@ -74,7 +75,7 @@ def _table(
 ) -> tuple[list, list]:
     header = [*by, "policy", "n"]
     header += [title for _, title, _ in SUMMARY_METRICS]
-    header += ["unsettled", "refused", "violations", "unloads"]
+    header += ["unsettled", "refused", "violations", "cycles", "unloads"]
     body = []
     for row in summarize(records, by):
         cells = [str(row[k]) for k in by] + [row["policy"], str(row["episodes"])]
@@ -88,6 +89,7 @@ def _table(
                     text += " *"
                 cells.append(text)
         cells += [str(row["unsettled"]), str(row["refused"]), str(row["violations"])]
+        cells.append(str(row["cycles"]))
         cells.append(_fmt(row["unloads"]))
         body.append(cells)
     return header, body
