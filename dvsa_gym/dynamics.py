@@ -17,12 +17,15 @@ friction + d_m) [Nm], d_l the load disturbance [Nm] and th_c the environment's r
 
 from __future__ import annotations
 
+from collections.abc import Sequence
 from dataclasses import dataclass
 from functools import lru_cache
+from types import SimpleNamespace
 
 import numpy as np
 import scipy.linalg
 
+from dvsa_gym import kernels
 from dvsa_gym.params import DVSAParams
 
 STATE_DIM = 4
@@ -65,6 +68,40 @@ def continuous_matrices(
     return A, B
 
 
+PLANT_FIELDS = (
+    "motor_inertia",
+    "motor_damping",
+    "gear_ratio",
+    "load_inertia",
+    "load_damping",
+    "env_inertia",
+    "env_damping",
+    "env_stiffness",
+)
+"""The parameters that :func:`continuous_matrices` reads."""
+
+
+def plant_matrices(
+    plants: Sequence[DVSAParams], stiffness: np.ndarray
+) -> tuple[np.ndarray, np.ndarray]:
+    """A (R, 2, S, 4, 4) and B (R, 2, S, 4, 3) of Eqs. (M1)-(M2) for R parameter sets at once:
+    plant r with stiffness ``stiffness[r]`` (R, S) [Nm/rad], free (0) and in contact (1).
+
+    The same element-wise arithmetic as :func:`continuous_matrices` on each plant (so the
+    same numbers), with each parameter an (R, 1, 1) array.
+    """
+    stiffness = np.asarray(stiffness, dtype=float)
+    columns = {
+        name: np.array([getattr(p, name) for p in plants], dtype=float)[:, None, None]
+        for name in PLANT_FIELDS
+    }
+    contact = np.array([False, True])[:, None]
+    shape = (stiffness.shape[0], 2, stiffness.shape[1])
+    return continuous_matrices(
+        SimpleNamespace(**columns), np.broadcast_to(stiffness[:, None, :], shape), contact
+    )
+
+
 def zoh(A: np.ndarray, B: np.ndarray, dt: float) -> tuple[np.ndarray, np.ndarray]:
     """Exact zero-order-hold discretization, Eq. (M4), batched over leading axes (SciPy expm)."""
     n, m = A.shape[-1], B.shape[-1]
@@ -73,6 +110,27 @@ def zoh(A: np.ndarray, B: np.ndarray, dt: float) -> tuple[np.ndarray, np.ndarray
     M[..., :n, n:] = B * dt
     E = scipy.linalg.expm(M)
     return E[..., :n, :n], E[..., :n, n:]
+
+
+def zoh_modes(A: np.ndarray, B: np.ndarray, dt: float) -> np.ndarray:
+    """Eq. (M4) for many plants at once: [A_d | B_d] (..., G, 4, 7) of A (..., G, 4, 4) and
+    B (..., G, 4, 3), where the last leading axis G holds the modes of one plant.
+
+    :func:`dvsa_gym.kernels.zoh_transitions` (a batched, balanced degree-7 Pade
+    scaling-and-squaring in compiled loops, no BLAS) computes each plant's modes on their own,
+    so a plant's matrices do not depend on the others in the batch; they agree with
+    :func:`zoh` (SciPy's ``expm``) to rounding (``tests/test_dynamics.py``: 1e-12 relative).
+    """
+    group = A.shape[-3]
+    out = np.empty(A.shape[:-2] + (STATE_DIM, STATE_DIM + INPUT_DIM))
+    kernels.zoh_transitions(
+        np.ascontiguousarray(A, dtype=float).reshape(-1, STATE_DIM, STATE_DIM),
+        np.ascontiguousarray(B, dtype=float).reshape(-1, STATE_DIM, INPUT_DIM),
+        float(dt),
+        group,
+        out.reshape(-1, STATE_DIM, STATE_DIM + INPUT_DIM),
+    )
+    return out
 
 
 def stage_stiffness(params: DVSAParams) -> np.ndarray:
@@ -89,6 +147,18 @@ def stage_stiffness(params: DVSAParams) -> np.ndarray:
         frac = (np.arange(S) + 0.5) / S
         values.append(K[a] + frac * (K[b] - K[a]))
     return np.concatenate(values)
+
+
+def stage_stiffness_rows(level_stiffness: np.ndarray, switch_stages: int) -> np.ndarray:
+    """:func:`stage_stiffness` of R parameter sets at once, from their level stiffnesses
+    (R, L) [Nm/rad]: (R, L + L (L - 1) S), the same arithmetic (so the same numbers)."""
+    K = np.asarray(level_stiffness, dtype=float)
+    S = switch_stages
+    frac = (np.arange(S) + 0.5) / S
+    values = [K]
+    for a, b in switch_pairs(K.shape[1]):
+        values.append(K[:, a, None] + frac * (K[:, b, None] - K[:, a, None]))
+    return np.concatenate(values, axis=1)
 
 
 def switch_pairs(num_levels: int) -> list[tuple[int, int]]:

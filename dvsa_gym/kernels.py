@@ -506,3 +506,209 @@ def episode_truth(out, column, reference, joints, tables, constants):
         out[3, i] = time[i]
         out[4, i] = reference[column, i]
         out[5, i] = motor_torque[i]
+
+
+
+# ------------------------------------------------------------------ batched ZOH (Eq. M4)
+ZOH_STATES, ZOH_INPUTS = 4, 3
+"""n and m of :func:`zoh_transitions`: the plant's state and input sizes (fixed at compile
+time, so that the small loops unroll)."""
+ZOH_WIDTH = ZOH_STATES + ZOH_INPUTS
+PADE_THETA_7 = 9.504178996162932e-1
+"""Largest 1-norm for which the degree-7 Pade approximant of exp meets double precision
+(Higham 2005, Table 2.3)."""
+PADE_7 = (17297280.0, 8648640.0, 1995840.0, 277200.0, 25200.0, 1512.0, 56.0, 1.0)
+"""b_0 ... b_7 of the degree-7 diagonal Pade approximant of exp, p(X) = sum b_k X^k,
+q(X) = p(-X)."""
+
+
+@register_jitable
+def _balance(F, d):
+    """Scale F <- D^-1 F D in place with D = diag(d), d powers of 2 (exact in floating point),
+    until the off-diagonal row and column 1-norms of F are balanced (the Parlett-Reinsch
+    iteration of LAPACK's gebal, without permutations)."""
+    n = ZOH_STATES
+    for i in range(n):
+        d[i] = 1.0
+    converged = False
+    while not converged:
+        converged = True
+        for i in range(n):
+            c = 0.0
+            r = 0.0
+            for j in range(n):
+                if j != i:
+                    c += abs(F[j, i])
+                    r += abs(F[i, j])
+            if c == 0.0 or r == 0.0:
+                continue
+            g = r / 2.0
+            f = 1.0
+            s = c + r
+            while c < g:
+                f *= 2.0
+                c *= 4.0
+            g = r * 2.0
+            while c >= g:
+                f /= 2.0
+                c /= 4.0
+            if (c + r) / f < 0.95 * s:
+                converged = False
+                d[i] *= f
+                for j in range(n):
+                    F[i, j] /= f
+                    F[j, i] *= f
+
+
+@register_jitable
+def _lane_product(P, Q, out):
+    """out = P1 @ [Q1 | Q2] lane by lane: the top rows of the product of two augmented matrices
+    [[P1, P2], [0, 0]] and [[Q1, Q2], [0, 0]] whose last m rows are zero. P, Q and out are
+    (n, n + m, L): entry (i, j) of L matrices, the lanes contiguous."""
+    lanes = out.shape[2]
+    for i in range(ZOH_STATES):
+        for j in range(ZOH_WIDTH):
+            for lane in range(lanes):
+                out[i, j, lane] = P[i, 0, lane] * Q[0, j, lane]
+            for k in range(1, ZOH_STATES):
+                for lane in range(lanes):
+                    out[i, j, lane] += P[i, k, lane] * Q[k, j, lane]
+
+
+@njit(cache=True, error_model="numpy")
+def zoh_transitions(A, B, dt, group, out):
+    """Eq. (M4) for a batch: out[r] = [A_d | B_d] with exp([[A, B], [0, 0]] dt) =
+    [[A_d, B_d], [0, I]], for A (R, 4, 4), B (R, 4, 3) and out (R, 4, 7).
+
+    The R matrices come in groups of ``group`` consecutive ones (the modes of one plant, which
+    differ in K and contact only), and each group is computed on its own, so a row's result
+    depends on nothing else in the batch. Per group:
+
+    1. one exact power-of-2 diagonal similarity D^-1 M D, computed from the group's A of the
+       largest 1-norm (the stiffest mode; :func:`_balance`): the plant's angles and
+       velocities differ in scale by 1e4, which costs SciPy's ``expm`` ~16 squarings;
+    2. the scaling 2^-s that brings the group's largest 1-norm to PADE_THETA_7, and the
+       degree-7 Pade approximant r(X) = q(X)^-1 p(X) (Higham 2005), then s squarings;
+       every product, the solve and the squarings use only the top n rows (the last m rows of
+       the augmented matrix are zero), and q(X) is column diagonally dominant at this norm, so
+       the elimination needs no pivoting;
+    3. the loops run over the group's matrices innermost (SIMD lanes), in plain compiled code:
+       no BLAS, so no thread pool.
+
+    ``tests/test_dynamics.py`` checks the result against SciPy's ``expm`` to 1e-12.
+    """
+    rows, n, m, width = A.shape[0], ZOH_STATES, ZOH_INPUTS, ZOH_WIDTH
+    if A.shape[1:] != (n, n) or B.shape[1:] != (n, m) or out.shape != (rows, n, width):
+        raise ValueError("zoh_transitions takes A (R, 4, 4), B (R, 4, 3) and out (R, 4, 7)")
+    if group < 1 or rows % group != 0:
+        raise ValueError("zoh_transitions: R must be a multiple of group >= 1")
+    b = PADE_7
+    F = np.empty((n, n))
+    d = np.empty(n)
+    X = np.empty((n, width, group))
+    X2 = np.empty((n, width, group))
+    X4 = np.empty((n, width, group))
+    X6 = np.empty((n, width, group))
+    W = np.empty((n, width, group))
+    U = np.empty((n, width, group))
+    R = np.empty((n, width, group))
+    Q = np.empty((n, n, group))
+    factor = np.empty(group)
+    column = np.empty(group)
+    for first in range(0, rows, group):
+        stiffest, largest = first, -1.0  # the mode whose A has the largest 1-norm
+        for r in range(first, first + group):
+            for j in range(n):
+                total = 0.0
+                for i in range(n):
+                    total += abs(A[r, i, j])
+                if total > largest:
+                    stiffest, largest = r, total
+        for i in range(n):
+            for j in range(n):
+                F[i, j] = A[stiffest, i, j] * dt
+        _balance(F, d)
+        for lane in range(group):
+            r = first + lane
+            for i in range(n):
+                for j in range(n):
+                    X[i, j, lane] = A[r, i, j] * dt * d[j] / d[i]
+                for j in range(m):
+                    X[i, n + j, lane] = B[r, i, j] * dt / d[i]
+        norm = 0.0  # the largest 1-norm of the group's augmented matrices
+        for j in range(width):
+            for lane in range(group):
+                column[lane] = 0.0
+            for i in range(n):
+                for lane in range(group):
+                    column[lane] += abs(X[i, j, lane])
+            for lane in range(group):
+                norm = max(norm, column[lane])
+        squarings = 0
+        if norm > PADE_THETA_7:
+            squarings = int(math.ceil(math.log2(norm / PADE_THETA_7)))
+            scale = 0.5**squarings
+            for i in range(n):
+                for j in range(width):
+                    for lane in range(group):
+                        X[i, j, lane] *= scale
+        _lane_product(X, X, X2)
+        _lane_product(X2, X2, X4)
+        _lane_product(X4, X2, X6)
+        # W = b_1 I + b_3 X^2 + b_5 X^4 + b_7 X^6 and V = b_0 I + b_2 X^2 + b_4 X^4 + b_6 X^6
+        # (top rows; the identity's bottom-right block is the b_1 I, b_0 I below them); U = X W.
+        for i in range(n):
+            for j in range(width):
+                for lane in range(group):
+                    W[i, j, lane] = b[3] * X2[i, j, lane] + b[5] * X4[i, j, lane]
+                    W[i, j, lane] += b[7] * X6[i, j, lane]
+            for lane in range(group):
+                W[i, i, lane] += b[1]
+        _lane_product(X, W, U)
+        for i in range(n):
+            for j in range(n, width):
+                for lane in range(group):
+                    U[i, j, lane] += b[1] * X[i, j, lane]
+        # r(X) = (V - U)^-1 (V + U); both have the bottom-right block b_0 I, so its top rows are
+        # Q^-1 [V1 + U1 | 2 U2] with Q = V1 - U1 (n x n), solved into R.
+        for i in range(n):
+            for j in range(width):
+                for lane in range(group):
+                    V = b[2] * X2[i, j, lane] + b[4] * X4[i, j, lane] + b[6] * X6[i, j, lane]
+                    if j == i:
+                        V += b[0]
+                    if j < n:
+                        Q[i, j, lane] = V - U[i, j, lane]
+                        R[i, j, lane] = V + U[i, j, lane]
+                    else:
+                        R[i, j, lane] = 2.0 * U[i, j, lane]
+        for k in range(n):  # Gaussian elimination, no pivoting (Q column diagonally dominant)
+            for i in range(k + 1, n):
+                for lane in range(group):
+                    factor[lane] = Q[i, k, lane] / Q[k, k, lane]
+                for j in range(k + 1, n):
+                    for lane in range(group):
+                        Q[i, j, lane] -= factor[lane] * Q[k, j, lane]
+                for j in range(width):
+                    for lane in range(group):
+                        R[i, j, lane] -= factor[lane] * R[k, j, lane]
+        for k in range(n - 1, -1, -1):
+            for j in range(width):
+                for i in range(k + 1, n):
+                    for lane in range(group):
+                        R[k, j, lane] -= Q[k, i, lane] * R[i, j, lane]
+                for lane in range(group):
+                    R[k, j, lane] /= Q[k, k, lane]
+        for _ in range(squarings):  # [[E, H], [0, I]]^2 = [[E E, E H + H], [0, I]]
+            _lane_product(R, R, W)
+            for i in range(n):
+                for j in range(width):
+                    for lane in range(group):
+                        R[i, j, lane] = W[i, j, lane] + (R[i, j, lane] if j >= n else 0.0)
+        for lane in range(group):  # undo the similarity: A_d = D E D^-1, B_d = D H
+            r = first + lane
+            for i in range(n):
+                for j in range(n):
+                    out[r, i, j] = R[i, j, lane] * d[i] / d[j]
+                for j in range(n, width):
+                    out[r, i, j] = R[i, j, lane] * d[i]

@@ -208,15 +208,14 @@ class Simulator:
             self._table_row = np.arange(n, dtype=np.intp)
         f_K = self.nonidealities.stiffness_fraction
         drawn = [randomized(self.params, fraction, rngs[i], f_K) for i in rows]
-        K = np.stack([dynamics.stage_stiffness(p) for p in drawn])
-        A = np.empty((len(rows), 2, K.shape[1], 4, 4))
-        B = np.empty((len(rows), 2, K.shape[1], 4, 3))
-        for i, p in enumerate(drawn):
-            A[i], B[i] = dynamics.continuous_matrices(
-                p, np.broadcast_to(K[i], (2, K.shape[1])), np.array([False, True])[:, None]
-            )
-        A_d, B_d = dynamics.zoh(A, B, self.sim_period)
-        self._G[rows] = np.concatenate([A_d, B_d], axis=-1)
+        K = dynamics.stage_stiffness_rows(
+            np.array([p.level_stiffness for p in drawn]), self.params.switch_stages
+        )
+        A, B = dynamics.plant_matrices(drawn, K)
+        # All (contact, stage) modes of all rows in one batched exact ZOH, no BLAS threads.
+        self._G[rows] = dynamics.zoh_modes(
+            A.reshape(len(rows), -1, 4, 4), B.reshape(len(rows), -1, 4, 3), self.sim_period
+        ).reshape((len(rows),) + self._G.shape[1:])
         self._K[rows] = K
         for i, p in zip(rows, drawn, strict=True):
             self.true_params[i] = p

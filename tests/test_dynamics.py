@@ -52,6 +52,70 @@ def test_zoh_matches_solve_ivp(level, contact):
     assert np.all(np.abs(x - x_ref) / scale < 1e-7)
 
 
+@pytest.mark.parametrize("fraction", [0.0, 0.3])
+@pytest.mark.parametrize("dt", [DT, 1e-5, 2.5e-4])
+def test_batched_zoh_matches_scipy_expm(fraction, dt):
+    """The batched ZOH of randomized plants (dynamics.zoh_modes, Eq. M4) agrees with SciPy's
+    expm of the augmented matrix to 1e-12 relative (2-norm of A_d and of each B_d column, every
+    (contact, stage) mode of 16 plants drawn within +/- fraction). (At dt = 1 ms both are
+    ~1e-12 from a 40-digit mpmath reference, and they differ by up to 3e-12.)"""
+    from scipy.linalg import expm
+
+    from dvsa_gym.params import randomized
+
+    rng = np.random.default_rng(7)
+    plants = [randomized(PAPER, fraction, rng) for _ in range(16)]
+    K = np.stack([dynamics.stage_stiffness(p) for p in plants])
+    A, B = dynamics.plant_matrices(plants, K)
+    G = dynamics.zoh_modes(A.reshape(16, -1, 4, 4), B.reshape(16, -1, 4, 3), dt)
+    G = G.reshape(A.shape[:-1] + (7,))
+    M = np.zeros(A.shape[:-2] + (7, 7))
+    M[..., :4, :4] = A * dt
+    M[..., :4, 4:] = B * dt
+    E = expm(M.reshape(-1, 7, 7)).reshape(M.shape)
+    A_d, B_d = E[..., :4, :4], E[..., :4, 4:]
+    rel_A = np.linalg.norm(G[..., :4] - A_d, axis=(-2, -1)) / np.linalg.norm(A_d, axis=(-2, -1))
+    assert rel_A.max() < 1e-12
+    used = np.abs(B).sum(axis=-2) > 0  # th_c acts only in contact (K_e = 0 when free)
+    column_error = np.linalg.norm(G[..., 4:] - B_d, axis=-2)
+    rel_B = column_error[used] / np.linalg.norm(B_d, axis=-2)[used]
+    assert rel_B.max() < 1e-12
+    scale = np.broadcast_to(np.linalg.norm(B_d, axis=(-2, -1))[..., None], used.shape)
+    assert np.all(column_error[~used] < 1e-12 * scale[~used])
+
+
+def test_batched_zoh_of_a_plant_does_not_depend_on_the_batch():
+    """Each plant's modes are discretized on their own: the same plant gives bit-identical
+    matrices alone and in a batch (N envs equal N single envs)."""
+    from dvsa_gym.params import randomized
+
+    rng = np.random.default_rng(3)
+    plants = [randomized(PAPER, 0.3, rng) for _ in range(5)]
+    K = np.stack([dynamics.stage_stiffness(p) for p in plants])
+    A, B = dynamics.plant_matrices(plants, K)
+    A, B = A.reshape(5, -1, 4, 4), B.reshape(5, -1, 4, 3)
+    batch = dynamics.zoh_modes(A, B, DT)
+    for i in range(5):
+        assert np.array_equal(dynamics.zoh_modes(A[i : i + 1], B[i : i + 1], DT)[0], batch[i])
+
+
+def test_plant_matrices_equal_continuous_matrices_per_plant():
+    from dvsa_gym.params import randomized
+
+    rng = np.random.default_rng(5)
+    plants = [randomized(PAPER, 0.3, rng) for _ in range(4)]
+    K = np.stack([dynamics.stage_stiffness(p) for p in plants])
+    assert np.array_equal(
+        K, dynamics.stage_stiffness_rows([p.level_stiffness for p in plants], PAPER.switch_stages)
+    )
+    A, B = dynamics.plant_matrices(plants, K)
+    for i, p in enumerate(plants):
+        a, b = dynamics.continuous_matrices(
+            p, np.broadcast_to(K[i], (2, K.shape[1])), np.array([False, True])[:, None]
+        )
+        assert np.array_equal(a, A[i]) and np.array_equal(b, B[i])
+
+
 @pytest.mark.parametrize("level", LEVELS)
 def test_resonance_frequency_matches_two_mass_closed_form(level):
     """Undamped free two-mass resonance: w^2 = K (1/J_l + 1/(N^2 J_m)) (Eq. M7)."""
