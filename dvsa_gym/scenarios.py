@@ -998,12 +998,22 @@ class ScenarioBatch:
             total = np.zeros(t.shape)
             for j, sine in self._disturbance_columns[side]:
                 active = (t >= arrays["start"][j]) & (t < arrays["end"][j])
-                if sine:
-                    value = np.sin(arrays["omega"][j] * t + arrays["phase"][j])
-                    value *= arrays["amplitude"][j]
-                else:
-                    value = arrays["amplitude"][j]
-                total += value * active
+                if not sine:
+                    total += arrays["amplitude"][j] * active
+                    continue
+                # sin only on the rows whose sine is on in this window; a step row is
+                # A sin(0 t + pi/2) = A exactly, an inactive row adds 0
+                wave = (arrays["omega"][j, :, 0] != 0.0) & active.any(axis=1)
+                steps = np.flatnonzero(~wave)
+                wave = np.flatnonzero(wave)
+                if steps.size == len(subset):
+                    total += arrays["amplitude"][j] * active
+                    continue
+                if steps.size:
+                    total[steps] += arrays["amplitude"][j, steps] * active[steps]
+                value = np.sin(arrays["omega"][j, wave] * t[wave] + arrays["phase"][j, wave])
+                value *= arrays["amplitude"][j, wave]
+                total[wave] += value * active[wave]
             totals.append(total)
         return totals[0], totals[1], level, on
 
