@@ -112,7 +112,9 @@ def zoh(A: np.ndarray, B: np.ndarray, dt: float) -> tuple[np.ndarray, np.ndarray
     return E[..., :n, :n], E[..., :n, n:]
 
 
-def zoh_modes(A: np.ndarray, B: np.ndarray, dt: float) -> np.ndarray:
+def zoh_modes(
+    A: np.ndarray, B: np.ndarray, dt: float, out: np.ndarray | None = None
+) -> np.ndarray:
     """Eq. (M4) for many plants at once: [A_d | B_d] (..., G, 4, 7) of A (..., G, 4, 4) and
     B (..., G, 4, 3), where the last leading axis G holds the modes of one plant.
 
@@ -120,9 +122,14 @@ def zoh_modes(A: np.ndarray, B: np.ndarray, dt: float) -> np.ndarray:
     scaling-and-squaring in compiled loops, no BLAS) computes each plant's modes on their own,
     so a plant's matrices do not depend on the others in the batch; they agree with
     :func:`zoh` (SciPy's ``expm``) to rounding (``tests/test_dynamics.py``: 1e-12 relative).
+    ``out``, if given, is a C-contiguous float64 array of the result's shape to fill.
     """
     group = A.shape[-3]
-    out = np.empty(A.shape[:-2] + (STATE_DIM, STATE_DIM + INPUT_DIM))
+    shape = A.shape[:-2] + (STATE_DIM, STATE_DIM + INPUT_DIM)
+    if out is None:
+        out = np.empty(shape)
+    elif out.shape != shape or out.dtype != np.float64 or not out.flags.c_contiguous:
+        raise ValueError(f"out must be a C-contiguous float64 array of shape {shape}")
     kernels.zoh_transitions(
         np.ascontiguousarray(A, dtype=float).reshape(-1, STATE_DIM, STATE_DIM),
         np.ascontiguousarray(B, dtype=float).reshape(-1, STATE_DIM, INPUT_DIM),

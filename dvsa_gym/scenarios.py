@@ -15,6 +15,7 @@ scenarios and the random generator's distribution.
 from __future__ import annotations
 
 import dataclasses
+import functools
 import json
 import math
 import os
@@ -66,6 +67,8 @@ class ScenarioError(ValueError):
 
 def _number(field: str, value: object) -> float:
     """``value`` as a finite float; bools and non-numbers are refused."""
+    if type(value) is float and math.isfinite(value):  # the common case, checked first
+        return value
     if isinstance(value, bool) or not isinstance(value, int | float | np.integer | np.floating):
         raise ScenarioError(field, f"must be a number, got {value!r}")
     value = float(value)
@@ -114,9 +117,15 @@ def _set(obj: object, name: str, value: object) -> None:
     object.__setattr__(obj, name, value)
 
 
+@functools.lru_cache(maxsize=None)
+def _fields(cls: type) -> tuple[dataclasses.Field, ...]:
+    """``dataclasses.fields`` of a dataclass, looked up once per class."""
+    return dataclasses.fields(cls)
+
+
 def _check_unused(obj: object, kind: str, used: Sequence[str], fields: Sequence[str]) -> None:
     """Refuse fields that ``kind`` does not use but that were given a non-default value."""
-    for f in dataclasses.fields(obj):
+    for f in _fields(type(obj)):
         if f.name in fields and f.name not in used and getattr(obj, f.name) != f.default:
             raise ScenarioError(
                 f.name,

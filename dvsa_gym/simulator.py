@@ -212,10 +212,15 @@ class Simulator:
             np.array([p.level_stiffness for p in drawn]), self.params.switch_stages
         )
         A, B = dynamics.plant_matrices(drawn, K)
-        # All (contact, stage) modes of all rows in one batched exact ZOH, no BLAS threads.
-        self._G[rows] = dynamics.zoh_modes(
-            A.reshape(len(rows), -1, 4, 4), B.reshape(len(rows), -1, 4, 3), self.sim_period
-        ).reshape((len(rows),) + self._G.shape[1:])
+        # All (contact, stage) modes of all rows in one batched exact ZOH, no BLAS threads
+        # (written in place when every row is drawn).
+        A = A.reshape(len(rows), -1, 4, 4)
+        B = B.reshape(len(rows), -1, 4, 3)
+        if rows.size == self.num_envs and self._G.flags.c_contiguous:
+            dynamics.zoh_modes(A, B, self.sim_period, out=self._G.reshape(A.shape[:2] + (4, 7)))
+        else:
+            modes = dynamics.zoh_modes(A, B, self.sim_period)
+            self._G[rows] = modes.reshape((len(rows),) + self._G.shape[1:])
         self._K[rows] = K
         for i, p in zip(rows, drawn, strict=True):
             self.true_params[i] = p
