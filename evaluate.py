@@ -171,6 +171,12 @@ def main(argv: list[str] | None = None) -> int:
     except (ValueError, FileNotFoundError) as error:
         print(f"evaluate.py: error: {error}", file=sys.stderr)
         return 2
+    if "torch" in sys.modules:  # a learned policy was loaded: its inference runs on 1-64 rows
+        import torch
+
+        # One thread, chosen by measurement (README, "Speed"): on the shared 2-core machine a
+        # 25-64-64-1 MLP on 16 rows took 52-69 us per call with 1 thread, 0.4-6.6 ms with 2.
+        torch.set_num_threads(1)
 
     episodes = sum(len(c.seeds) for c in cases) * len(policies)
     console.print(

@@ -312,6 +312,9 @@ def main(argv: list[str] | None = None) -> int:
     )
     from agents.validation import FamilyValidator
 
+    # One thread for rollout inference (64 rows) and for the updates (batches of 1024), chosen
+    # by measurement (README, "Speed"): on the shared 2-core machine an Adam step of the
+    # 64-64 MLP on 1024 rows took 2.4 ms with 1 thread and 13-19 ms with 2.
     torch.set_num_threads(1)
     out = Path(options["out"])
     out.mkdir(parents=True, exist_ok=True)

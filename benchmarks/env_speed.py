@@ -1,15 +1,34 @@
-"""Env steps per second: DVSA-Torque-v0 against Pendulum-v1 (single) and CartPole-v1 (vector).
+"""Speed of the env, its resets, the residual env and PPO training, each against a Gymnasium or
+stable-baselines3 counterpart measured in the same run: the one source of README's speed table.
 
 Usage::
 
-    python benchmarks/env_speed.py            # full run, prints a Markdown table
-    python benchmarks/env_speed.py --quick    # fewer steps (smoke test)
+    python benchmarks/env_speed.py            # full run (3 repeats, medians), Markdown table
+    python benchmarks/env_speed.py --quick    # fewer steps, 1 repeat (smoke test)
     python benchmarks/env_speed.py --json out.json
 
-All figures come from one run on one machine; the ratios are what the floors are about:
-single env >= 0.5x Pendulum-v1, vector env at N = 4096 >= 0.5x CartPole-v1's native vector env.
-Each measurement steps random (pre-sampled) actions and resets when an episode ends, after 5
-warm-up steps (so that a one-time compilation or cache load of numba kernels is not counted).
+Cases (ratio = ours / counterpart, or counterpart / ours for times, so > 1 is faster):
+
+- ``single``: ``gym.make("DVSA-Torque-v0")`` with its default wrappers against
+  ``gym.make("Pendulum-v1")``, random (pre-sampled) Dict actions, reset when an episode ends;
+- ``vector``: ``gym.make_vec(..., vectorization_mode="vector_entry_point")`` against
+  Gymnasium's ``CartPoleVectorEnv`` at N = 1, 64, 1024, 4096 (short runs, no refills);
+- ``vector long``: N = 4096 over 20,500 steps (--quick: 0.05 s episodes, 1,100 steps), so the
+  run includes 20 scenario-window refills and an autoreset of every row;
+- ``reset``: a 1024-row vector reset with each non-ideality preset (seconds) against
+  ``CartPoleVectorEnv``'s 1024-row reset;
+- ``residual``: ``gym.make("DVSA-TorqueResidual-v0")`` (the drc-i base at 10 kHz, zero
+  residual) against ``Pendulum-v1``;
+- ``ppo``: SB3 PPO with ``train.py``'s defaults (64 envs, n_steps 128, batch 1024, 5 epochs,
+  64-64 MLP, 1 torch thread) on the residual ``VecEnv``, in agent decisions per second, against
+  the same PPO on 64 ``Pendulum-v1`` in SB3's ``DummyVecEnv``; with the share of wall time in the
+  env (``step_wait``), the policy (the rest of the rollout) and the update (``train``);
+- ``torch threads``: one call of the 25-64-64-1 MLP on 16 rows, and one Adam step on 1024 rows,
+  with 1 thread against torch's default of 2 (why ``train.py`` and ``evaluate.py`` use 1).
+
+Each measurement runs 5 warm-up steps first (numba's one-time compilation or cache load is not
+counted). Floors (issue 15): single >= 0.9; vector long at N = 4096 >= 0.8; training-preset
+reset <= 0.25 s; residual >= 10,000 steps/s.
 """
 
 from __future__ import annotations
@@ -18,15 +37,23 @@ import argparse
 import json
 import os
 import platform
+import statistics
+import sys
 import tempfile
 import time
+from collections.abc import Callable
+from pathlib import Path
 
 import gymnasium as gym
 import numpy as np
 
-import dvsa_gym  # noqa: F401  (registers DVSA-Torque-v0)
+sys.path.insert(0, str(Path(__file__).resolve().parents[1]))  # train.py, agents, dvsa_gym
+
+import dvsa_gym  # noqa: E402, F401  (registers DVSA-Torque-v0 and DVSA-TorqueResidual-v0)
 
 VECTOR_SIZES = (1, 64, 1024, 4096)
+LONG_N = 4096
+PRESETS = ("ideal", "realistic", "training")
 
 
 def single_env_rate(env_id: str, steps: int, **kwargs) -> float:
@@ -46,12 +73,11 @@ def single_env_rate(env_id: str, steps: int, **kwargs) -> float:
     return rate
 
 
-def vector_env_rate(env_id: str, num_envs: int, env_steps: int, **kwargs) -> float:
+def vector_env_rate(env_id: str, num_envs: int, iterations: int, **kwargs) -> float:
     env = gym.make_vec(env_id, num_envs=num_envs, vectorization_mode="vector_entry_point", **kwargs)
     env.action_space.seed(0)
     env.reset(seed=0)
     actions = [env.action_space.sample() for _ in range(16)]
-    iterations = max(20, env_steps // num_envs)
     for i in range(5):  # warm-up
         env.step(actions[i % 16])
     start = time.perf_counter()
@@ -62,44 +88,235 @@ def vector_env_rate(env_id: str, num_envs: int, env_steps: int, **kwargs) -> flo
     return rate
 
 
-def main() -> None:
-    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    parser.add_argument("--quick", action="store_true", help="fewer steps (smoke test)")
-    parser.add_argument("--json", metavar="PATH", help="also write the results as JSON")
-    args = parser.parse_args()
-    single_steps = 5_000 if args.quick else 60_000
-    vector_steps = 200_000 if args.quick else 4_000_000
+def reset_seconds(env_id: str, num_envs: int, **kwargs) -> float:
+    """Wall time of one reset of all rows (after a first, warm-up reset)."""
+    env = gym.make_vec(env_id, num_envs=num_envs, vectorization_mode="vector_entry_point", **kwargs)
+    env.reset(seed=0)
+    start = time.perf_counter()
+    env.reset(seed=1)
+    seconds = time.perf_counter() - start
+    env.close()
+    return seconds
 
-    results: dict[str, object] = {
-        "machine": f"{platform.processor() or platform.machine()}, {os.cpu_count()} cores",
-        "numpy": np.__version__,
-        "gymnasium": gym.__version__,
+
+def ppo_rate(make_env: Callable[[], object], rollouts: int) -> dict[str, float]:
+    """Decisions/s of SB3 PPO with train.py's defaults over ``rollouts`` rollouts + updates, and
+    the share of wall time in the env, the policy and the update."""
+    import torch
+
+    from train import DEFAULTS, build_model
+
+    torch.set_num_threads(1)
+    env = make_env()
+    with tempfile.TemporaryDirectory() as logdir:
+        model = build_model(dict(DEFAULTS), env, tensorboard_log=logdir)
+        spent = {"env": 0.0, "update": 0.0}
+
+        def timed(name: str, function: Callable) -> Callable:
+            def wrapper(*args, **kwargs):
+                start = time.perf_counter()
+                try:
+                    return function(*args, **kwargs)
+                finally:
+                    spent[name] += time.perf_counter() - start
+
+            return wrapper
+
+        model.env.step_wait = timed("env", model.env.step_wait)
+        model.train = timed("update", model.train)
+        decisions = rollouts * DEFAULTS["n_steps"] * DEFAULTS["n_envs"]
+        model.learn(DEFAULTS["n_steps"] * DEFAULTS["n_envs"])  # warm-up rollout + update
+        spent.update(env=0.0, update=0.0)
+        start = time.perf_counter()
+        model.learn(decisions, reset_num_timesteps=False)
+        wall = time.perf_counter() - start
+    env.close()
+    return {
+        "decisions_per_s": decisions / wall,
+        "env_share": spent["env"] / wall,
+        "policy_share": (wall - spent["env"] - spent["update"]) / wall,
+        "update_share": spent["update"] / wall,
     }
+
+
+def residual_vec_env():
+    from agents.residual import ResidualVecEnv
+    from train import DEFAULTS, residual_config
+
+    return ResidualVecEnv(residual_config(dict(DEFAULTS)), DEFAULTS["n_envs"], seed=0)
+
+
+def pendulum_vec_env():
+    from stable_baselines3.common.env_util import make_vec_env
+
+    from train import DEFAULTS
+
+    return make_vec_env("Pendulum-v1", n_envs=DEFAULTS["n_envs"], seed=0)
+
+
+def torch_thread_times(threads: int) -> dict[str, float]:
+    """Seconds per call of a 25-64-64-1 MLP on 16 rows, and per Adam step on 1024 rows."""
+    import torch
+
+    torch.set_num_threads(threads)
+    torch.manual_seed(0)
+    net = torch.nn.Sequential(
+        torch.nn.Linear(25, 64), torch.nn.Tanh(), torch.nn.Linear(64, 64), torch.nn.Tanh(),
+        torch.nn.Linear(64, 1),
+    )  # fmt: skip
+    optimizer = torch.optim.Adam(net.parameters())
+    x = torch.randn(16, 25)
+    with torch.no_grad():
+        for _ in range(20):
+            net(x)
+        start = time.perf_counter()
+        for _ in range(1000):
+            net(x)
+        inference = (time.perf_counter() - start) / 1000
+    x, y = torch.randn(1024, 25), torch.randn(1024, 1)
+    start = time.perf_counter()
+    for _ in range(100):
+        optimizer.zero_grad()
+        ((net(x) - y) ** 2).mean().backward()
+        optimizer.step()
+    update = (time.perf_counter() - start) / 100
+    torch.set_num_threads(1)
+    return {"inference_16": inference, "update_1024": update}
+
+
+def measure(quick: bool) -> dict[str, object]:
+    """One repeat of every case."""
+    single_steps = 5_000 if quick else 60_000
+    vector_steps = 200_000 if quick else 4_000_000
+    out: dict[str, object] = {}
     pendulum = single_env_rate("Pendulum-v1", single_steps)
     dvsa = single_env_rate("DVSA-Torque-v0", single_steps)
-    results["single"] = {"Pendulum-v1": pendulum, "DVSA-Torque-v0": dvsa, "ratio": dvsa / pendulum}
-    vector = {}
+    out["single"] = {"reference": pendulum, "ours": dvsa}
+    out["vector"] = {}
     for n in VECTOR_SIZES:
-        cartpole = vector_env_rate("CartPole-v1", n, vector_steps)
-        ours = vector_env_rate("DVSA-Torque-v0", n, vector_steps)
-        vector[n] = {"CartPole-v1": cartpole, "DVSA-Torque-v0": ours, "ratio": ours / cartpole}
-    results["vector"] = vector
+        iterations = max(20, vector_steps // n)
+        cartpole = vector_env_rate("CartPole-v1", n, iterations)
+        ours = vector_env_rate("DVSA-Torque-v0", n, iterations)
+        out["vector"][n] = {"reference": cartpole, "ours": ours}
+    long = {"random_duration": 0.05} if quick else {}
+    iterations = 1_100 if quick else 20_500
+    cartpole = vector_env_rate("CartPole-v1", LONG_N, iterations)
+    ours = vector_env_rate("DVSA-Torque-v0", LONG_N, iterations, **long)
+    out["vector_long"] = {"reference": cartpole, "ours": ours, "iterations": iterations}
+    cartpole_reset = reset_seconds("CartPole-v1", 1024)
+    out["reset"] = {
+        preset: {"reference": cartpole_reset, "ours": reset_seconds("DVSA-Torque-v0", 1024,
+                                                                    nonidealities=preset)}
+        for preset in PRESETS
+    }  # fmt: skip
+    residual = single_env_rate("DVSA-TorqueResidual-v0", single_steps // 3)
+    out["residual"] = {"reference": pendulum, "ours": residual}
+    rollouts = 1 if quick else 2
+    out["ppo"] = {"reference": ppo_rate(pendulum_vec_env, rollouts)}
+    out["ppo"]["ours"] = ppo_rate(residual_vec_env, rollouts)
+    out["torch_threads"] = {"reference": torch_thread_times(2), "ours": torch_thread_times(1)}
+    return out
 
-    print("| env | N | DVSA-Torque-v0 [steps/s] | reference [steps/s] | ratio |")
+
+def median_of(runs: list[dict], *keys) -> float:
+    values = []
+    for run in runs:
+        value = run
+        for key in keys:
+            value = value[key]
+        values.append(value)
+    return statistics.median(values)
+
+
+def summarize(runs: list[dict]) -> list[dict[str, object]]:
+    """Table rows: case, N, ours, reference, ratio (median over repeats of each, and of the
+    per-repeat ratio)."""
+    rows = []
+
+    def add(case, n, unit, keys, ours_key=(), ref_key=(), faster_is_less=False):
+        ours = median_of(runs, *keys, "ours", *ours_key)
+        reference = median_of(runs, *keys, "reference", *ref_key)
+        ratios = []
+        for run in runs:
+            value = run
+            for key in keys:
+                value = value[key]
+            o, r = value["ours"], value["reference"]
+            for key in ours_key:
+                o = o[key]
+            for key in ref_key:
+                r = r[key]
+            ratios.append(r / o if faster_is_less else o / r)
+        rows.append(
+            {"case": case, "N": n, "unit": unit, "ours": ours, "reference": reference,
+             "ratio": statistics.median(ratios)}
+        )  # fmt: skip
+
+    add("single (gym.make, default wrappers) vs Pendulum-v1", 1, "steps/s", ("single",))
+    for n in VECTOR_SIZES:
+        add("native vector vs CartPoleVectorEnv", n, "steps/s", ("vector", n))
+    iterations = runs[0]["vector_long"]["iterations"]
+    add(
+        f"native vector, {iterations:,} steps (refills + autoresets) vs CartPoleVectorEnv",
+        LONG_N, "steps/s", ("vector_long",),
+    )  # fmt: skip
+    for preset in PRESETS:
+        add(f"reset, nonidealities={preset!r} vs CartPoleVectorEnv reset", 1024, "s",
+            ("reset", preset), faster_is_less=True)  # fmt: skip
+    add("residual env (gym.make) vs Pendulum-v1", 1, "steps/s", ("residual",))
+    add("PPO, train.py defaults, vs SB3 PPO on Pendulum-v1 (DummyVecEnv)", 64, "decisions/s",
+        ("ppo",), ("decisions_per_s",), ("decisions_per_s",))  # fmt: skip
+    for name, label in (("inference_16", "MLP call, 16 rows"), ("update_1024", "Adam step, 1024")):
+        add(f"torch, 1 thread vs 2: {label}", 1, "s", ("torch_threads",), (name,), (name,),
+            faster_is_less=True)  # fmt: skip
+    return rows
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--quick", action="store_true", help="fewer steps, 1 repeat (smoke test)")
+    parser.add_argument("--repeat", type=int, help="repeats, medians reported (default 3)")
+    parser.add_argument("--json", metavar="PATH", help="also write the results as JSON")
+    args = parser.parse_args()
+    repeats = args.repeat or (1 if args.quick else 3)
+    runs = [measure(args.quick) for _ in range(repeats)]
+    rows = summarize(runs)
+    ppo = {
+        side: {k: median_of(runs, "ppo", side, k) for k in runs[0]["ppo"][side]}
+        for side in ("ours", "reference")
+    }
+    results: dict[str, object] = {
+        "machine": f"{platform.processor() or platform.machine()}, {os.cpu_count()} cores",
+        "load_average": os.getloadavg(),
+        "python": platform.python_version(),
+        "numpy": np.__version__,
+        "gymnasium": gym.__version__,
+        "repeats": repeats,
+        "rows": rows,
+        "ppo_shares": ppo,
+        "runs": runs,
+    }
+
+    print("| case | N | DVSA [unit] | reference [unit] | ratio |")
     print("|---|---|---|---|---|")
-    print(
-        f"| single (gym.make, default wrappers) vs Pendulum-v1 | 1 | {dvsa:,.0f} | "
-        f"{pendulum:,.0f} | {dvsa / pendulum:.2f} |"
-    )
-    for n, row in vector.items():
+    for row in rows:
+        fmt = "{:,.3g}" if row["unit"] == "s" else "{:,.0f}"
         print(
-            f"| native vector vs CartPole-v1 vector | {n} | {row['DVSA-Torque-v0']:,.0f} | "
-            f"{row['CartPole-v1']:,.0f} | {row['ratio']:.2f} |"
+            f"| {row['case']} | {row['N']} | {fmt.format(row['ours'])} {row['unit']} | "
+            f"{fmt.format(row['reference'])} {row['unit']} | {row['ratio']:.2f} |"
         )
+    for side, name in (("ours", "residual PPO"), ("reference", "Pendulum-v1 PPO")):
+        s = ppo[side]
+        print(
+            f"\n{name}: {s['decisions_per_s']:,.0f} decisions/s; wall time: env "
+            f"{s['env_share']:.0%}, policy {s['policy_share']:.0%}, update {s['update_share']:.0%}",
+            end="",
+        )
+    print(f"\n\nload average (1, 5, 15 min) at the end: {os.getloadavg()}")
     if args.json:
         directory = os.path.dirname(os.path.abspath(args.json))
         with tempfile.NamedTemporaryFile("w", dir=directory, delete=False, suffix=".tmp") as f:
-            json.dump(results, f, indent=2)
+            json.dump(results, f, indent=2, default=str)
         os.replace(f.name, args.json)
 
 
