@@ -112,9 +112,7 @@ def zoh(A: np.ndarray, B: np.ndarray, dt: float) -> tuple[np.ndarray, np.ndarray
     return E[..., :n, :n], E[..., :n, n:]
 
 
-def zoh_modes(
-    A: np.ndarray, B: np.ndarray, dt: float, out: np.ndarray | None = None
-) -> np.ndarray:
+def zoh_modes(A: np.ndarray, B: np.ndarray, dt: float, out: np.ndarray | None = None) -> np.ndarray:
     """Eq. (M4) for many plants at once: [A_d | B_d] (..., G, 4, 7) of A (..., G, 4, 4) and
     B (..., G, 4, 3), where the last leading axis G holds the modes of one plant.
 

@@ -54,6 +54,8 @@ PLACE_TILE = 32
 """Rows per tile in :func:`place_noise` (32 blocks of 256 x 3 doubles = 192 KiB)."""
 TRANSPOSE_TILE = 64
 """Tile edge of :func:`transpose_into` (64 x 64 doubles = 32 KiB)."""
+SCHEDULE_TILE = 128
+"""Rows per tile in :func:`fill_schedules` (their ~20 schedule columns, 20 KiB, stay in L1)."""
 SWITCH_DONE_TOLERANCE = 1e-12
 """[s] a switch ends when its elapsed time reaches switch_duration within this rounding slack."""
 
@@ -508,7 +510,6 @@ def episode_truth(out, column, reference, joints, tables, constants):
         out[5, i] = motor_torque[i]
 
 
-
 # ------------------------------------------------------------------ batched ZOH (Eq. M4)
 ZOH_STATES, ZOH_INPUTS = 4, 3
 """n and m of :func:`zoh_transitions`: the plant's state and input sizes (fixed at compile
@@ -712,3 +713,125 @@ def zoh_transitions(A, B, dt, group, out):
                     out[r, i, j] = R[i, j, lane] * d[i] / d[j]
                 for j in range(n, width):
                     out[r, i, j] = R[i, j, lane] * d[i]
+
+
+# ------------------------------------------------------------------ scenario window refills
+@njit(cache=True, error_model="numpy")
+def fill_schedules(
+    rows,
+    first_column,
+    window_start,
+    control_period,
+    levels,
+    contacts,
+    motor_disturbances,
+    load_disturbances,
+    windows,
+):
+    """The per-step schedules of a scenario window refill, written in the window layout:
+    column c of row i (c >= ``first_column``) is step ``window_start[i] + c`` at
+    t = (window_start[i] + c) control_period [s]. The rules of
+    :meth:`dvsa_gym.scenarios.ScenarioBatch.schedules_rows`, in the same arithmetic:
+
+    - requested level: ``initial_level``, replaced by each request with t_request <= t (in
+      time order); contact likewise with the contact events;
+    - d_m and d_l [Nm]: per side the sum, in column order, of the disturbances active at t
+      (t_0 <= t < t_0 + duration), each A sin(omega t + phase) (a sine, omega != 0) or A (a
+      step); an inactive one adds nothing (it added A x 0).
+
+    Args:
+        rows: the rows to fill, (R,) ints.
+        first_column: the first window column to fill.
+        window_start: (N,) step of each row's window column 0.
+        control_period: seconds per step.
+        levels: (initial_level (N,), request_t (Q, N), request_level (Q, N)).
+        contacts: (initial_contact (N,), event_t (E, N), event_on (E, N)).
+        motor_disturbances, load_disturbances: (start, end, amplitude, omega, phase), each
+            (D, N), padded with start = end = 0 (never active).
+        windows: (motor (W, N), load (W, N), level (W, N), contact (W, N)) to write.
+    """
+    initial_level, request_t, request_level = levels
+    initial_contact, event_t, event_on = contacts
+    motor_window, load_window, level_window, contact_window = windows
+    for first in range(0, rows.shape[0], SCHEDULE_TILE):  # the tile's schedules stay in cache
+        for c in range(first_column, level_window.shape[0]):
+            for r in range(first, min(first + SCHEDULE_TILE, rows.shape[0])):
+                i = rows[r]
+                t = (window_start[i] + c) * control_period
+                level = initial_level[i]
+                for j in range(request_t.shape[0]):
+                    if t >= request_t[j, i]:
+                        level = request_level[j, i]
+                level_window[c, i] = level
+                on = initial_contact[i]
+                for j in range(event_t.shape[0]):
+                    if t >= event_t[j, i]:
+                        on = event_on[j, i]
+                contact_window[c, i] = on
+                for side in range(2):
+                    start, end, amplitude, omega, phase = (
+                        motor_disturbances if side == 0 else load_disturbances
+                    )
+                    total = 0.0
+                    for j in range(start.shape[0]):
+                        if t >= start[j, i] and t < end[j, i]:
+                            if omega[j, i] != 0.0:
+                                wave = math.sin(omega[j, i] * t + phase[j, i])
+                                total += wave * amplitude[j, i]
+                            else:
+                                total += amplitude[j, i]
+                    if side == 0:
+                        motor_window[c, i] = total
+                    else:
+                        load_window[c, i] = total
+
+
+@njit(cache=True, error_model="numpy")
+def fill_reference(
+    rows, first_column, window_start, control_period, piece_start, coefficients, window
+):
+    """The torque reference of a window refill, Eq. (S5), written in the window layout:
+    column c of row i (c >= ``first_column``) is r(t) at t = (window_start[i] + c)
+    control_period [s].
+
+    The piece at t is the number of piece starts <= t (``piece_start`` (P + 1, N), padded with
+    inf; ``coefficients`` (6, N, P + 1) = (a_0, a_1, A, b_0, b_1, b_2), column 0 the zero
+    reference before the first piece), and r = a_0 + A sin(b_0 + t (b_1 + b_2 t)) + a_1 t in
+    the arithmetic of :meth:`dvsa_gym.scenarios.ScenarioBatch.reference_rows`: the wave only
+    where A != 0, the sweep only where b_2 != 0 and the slope only where a_1 != 0 (the terms it
+    adds as exact zeros elsewhere).
+    """
+    a0, a1, A, b0, b1, b2 = (
+        coefficients[0],
+        coefficients[1],
+        coefficients[2],
+        coefficients[3],
+        coefficients[4],
+        coefficients[5],
+    )
+    starts = piece_start.shape[0]
+    for first in range(0, rows.shape[0], SCHEDULE_TILE):
+        for c in range(first_column, window.shape[0]):
+            for r in range(first, min(first + SCHEDULE_TILE, rows.shape[0])):
+                i = rows[r]
+                t = (window_start[i] + c) * control_period
+                k = 0
+                for j in range(starts):
+                    if piece_start[j, i] <= t:
+                        k += 1
+                if A[i, k] != 0.0:
+                    if b2[i, k] != 0.0:
+                        x = b2[i, k] * t
+                        x += b1[i, k]
+                        x *= t
+                    else:
+                        x = b1[i, k] * t
+                    x += b0[i, k]
+                    x = math.sin(x)
+                    x *= A[i, k]
+                    x += a0[i, k]
+                else:
+                    x = a0[i, k]
+                if a1[i, k] != 0.0:
+                    x += a1[i, k] * t
+                window[c, i] = x

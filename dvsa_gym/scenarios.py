@@ -117,7 +117,7 @@ def _set(obj: object, name: str, value: object) -> None:
     object.__setattr__(obj, name, value)
 
 
-@functools.lru_cache(maxsize=None)
+@functools.cache
 def _fields(cls: type) -> tuple[dataclasses.Field, ...]:
     """``dataclasses.fields`` of a dataclass, looked up once per class."""
     return dataclasses.fields(cls)
@@ -978,6 +978,58 @@ class ScenarioBatch:
                 total += value * active
             out.append(total)
         return out[0], out[1]
+
+    def schedules_into(
+        self,
+        rows: np.ndarray,
+        first_column: int,
+        window_start: np.ndarray,
+        control_period: float,
+        windows: tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray],
+    ) -> None:
+        """:meth:`schedules_rows` of ``rows`` on the control grid, written straight into the
+        window columns ``first_column`` ... of ``windows`` = (d_m, d_l, requested_level,
+        contact), each (W, N), whose column c of row i is step ``window_start[i] + c``
+        (:func:`dvsa_gym.kernels.fill_schedules`, one compiled pass, the same numbers)."""
+        from dvsa_gym import kernels
+
+        names = ("start", "end", "amplitude", "omega", "phase")
+        sides = [tuple(self._disturbance[side][k] for k in names) for side in ("motor", "load")]
+        kernels.fill_schedules(
+            np.ascontiguousarray(rows, dtype=np.intp),
+            int(first_column),
+            window_start,
+            float(control_period),
+            (self.initial_level, self._request_t, self._request_level),
+            (self.initial_contact, self._event_t, self._event_on),
+            sides[0],
+            sides[1],
+            windows,
+        )
+
+    def reference_into(
+        self,
+        rows: np.ndarray,
+        first_column: int,
+        window_start: np.ndarray,
+        control_period: float,
+        window: np.ndarray,
+    ) -> None:
+        """:meth:`reference_rows` of ``rows`` on the control grid, written straight into the
+        window columns ``first_column`` ... of ``window`` (W, N), whose column c of row i is
+        step ``window_start[i] + c`` (:func:`dvsa_gym.kernels.fill_reference`, one compiled
+        pass, the same numbers)."""
+        from dvsa_gym import kernels
+
+        kernels.fill_reference(
+            np.ascontiguousarray(rows, dtype=np.intp),
+            int(first_column),
+            window_start,
+            float(control_period),
+            self._piece_start,
+            self._coefficients,
+            window,
+        )
 
     def schedules_rows(
         self, subset: np.ndarray, t: np.ndarray

@@ -213,15 +213,10 @@ class Task:
         disturbances, stiffness request and contact, so that each step is a look-up."""
         if rows.size == 0:
             return
-        columns = np.arange(first_column, self._window_size)
-        t = (self._window_start[rows, None] + columns[None, :]) * self.config.control_period
-        schedules = self.batch.schedules_rows(rows, t[:, : WINDOW_STEPS - first_column])
-        samples = (self.batch.reference_rows(rows, t), *schedules)
-        for window, sampled in zip(self._windows, samples, strict=True):
-            if rows.size == self.num_envs:  # every row: a tiled transpose
-                kernels.transpose_into(window, np.ascontiguousarray(sampled), first_column)
-            else:
-                window[first_column:, rows] = sampled.T
+        dt = self.config.control_period
+        # each written into its window in one compiled pass
+        self.batch.reference_into(rows, first_column, self._window_start, dt, self._window)
+        self.batch.schedules_into(rows, first_column, self._window_start, dt, self._windows[1:])
 
     def _refill_windows(self) -> None:
         """Start a new window at the current step of every row (when the next step would run

@@ -548,3 +548,30 @@ def test_random_scenario_respects_levels_and_duration():
 def test_load_scenario_returns_a_scenario_object_as_it_is():
     scenario = sc.load_scenario("step-2")
     assert sc.load_scenario(scenario) is scenario
+
+
+@pytest.mark.parametrize("first_column", [0, 300])
+@pytest.mark.parametrize("subset", [False, True])
+def test_window_refill_kernels_equal_the_batch_queries(first_column, subset):
+    """reference_into / schedules_into (the compiled window refills) write exactly what
+    reference_rows / schedules_rows return for the same rows and times."""
+    n, width, dt = 48, 1100, 1e-4
+    rngs = [np.random.default_rng(100 + i) for i in range(n)]
+    batch = ScenarioBatch([random_scenario(rng, 4, 0.3) for rng in rngs])
+    window_start = np.arange(n, dtype=np.int64) * 37  # rows at different steps of their episode
+    rows = np.arange(0, n, 3) if subset else np.arange(n)
+    reference = np.full((width, n), np.nan)
+    schedules = (
+        np.full((width - 76, n), np.nan),
+        np.full((width - 76, n), np.nan),
+        np.full((width - 76, n), -1, dtype=np.intp),
+        np.zeros((width - 76, n), dtype=bool),
+    )
+    batch.reference_into(rows, first_column, window_start, dt, reference)
+    batch.schedules_into(rows, first_column, window_start, dt, schedules)
+    t = (window_start[rows, None] + np.arange(first_column, width)[None, :]) * dt
+    assert np.array_equal(reference[first_column:, rows], batch.reference_rows(rows, t).T)
+    expected = batch.schedules_rows(rows, t[:, : width - 76 - first_column])
+    for written, value in zip(schedules, expected, strict=True):
+        assert np.array_equal(written[first_column:, rows], value.T)
+    assert np.isnan(reference[:first_column]).all()
