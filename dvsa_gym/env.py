@@ -12,7 +12,7 @@ from gymnasium import spaces
 from dvsa_gym import kernels
 from dvsa_gym.params import DVSAParams, NonIdealities
 from dvsa_gym.scenarios import Scenario
-from dvsa_gym.task import WORST_STEP_REWARD, Task, TaskConfig
+from dvsa_gym.task import TRUTH_KEYS, WORST_STEP_REWARD, Task, TaskConfig
 
 
 def action_space(num_levels: int) -> spaces.Dict:
@@ -194,9 +194,12 @@ class DVSATorqueEnv(gym.Env):
 
     def step(self, action: dict[str, Any]) -> tuple[np.ndarray, float, bool, bool, dict[str, Any]]:
         motor, level = validate_action(action, 1, self._num_levels)
-        reward, terminated, truncated = self.task.step(motor, level)
-        obs = self._observe()
-        info = self._info()
+        out = np.empty((1, self._observation_size), dtype=np.float32)
+        truth = np.empty((len(TRUTH_KEYS), 1))
+        # step, observation and truth in one compiled call (Task.step_observe)
+        reward, terminated, truncated = self.task.step_observe(motor, level, self._rngs, out, truth)
+        obs = out[0]
+        info = self._info(truth)
         if self.render_mode is not None:
             self._record(info)
         return obs, float(reward[0]), bool(terminated[0]), bool(truncated[0]), info
@@ -206,9 +209,10 @@ class DVSATorqueEnv(gym.Env):
         out = np.empty((1, self._observation_size), dtype=np.float32)
         return self.task.observation(self._rngs, out)[0]
 
-    def _info(self) -> dict[str, Any]:
-        """``Task.info()`` of the one row, as Python scalars."""
-        truth = self.task.truth()[:, 0].tolist()
+    def _info(self, truth: np.ndarray | None = None) -> dict[str, Any]:
+        """``Task.info()`` of the one row, as Python scalars (from ``truth``, ``Task.truth()``'s
+        (6, 1) array, if given)."""
+        truth = (self.task.truth() if truth is None else truth)[:, 0].tolist()
         torque, deflection, stiffness, time_s, torque_ref, motor_torque = truth
         sim = self.task.sim
         return {

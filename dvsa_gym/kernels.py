@@ -835,3 +835,63 @@ def fill_reference(
                 if a1[i, k] != 0.0:
                     x += a1[i, k] * t
                 window[c, i] = x
+
+
+@njit(cache=True, error_model="numpy")
+def step_observe_episodes(
+    motor_action,
+    level_request,
+    column,
+    episodes,
+    windows,
+    has_contact_events,
+    deflection_limit,
+    reward_weights,
+    reward,
+    terminated,
+    truncated,
+    obs,
+    reference_offsets,
+    reference_columns,
+    entry_columns,
+    truth,
+    joints,
+    noise,
+    tables,
+    constants,
+):
+    """:func:`step_episodes` at window column ``column``, then :func:`observe_episodes` into
+    ``obs`` and :func:`episode_truth` into ``truth`` at ``column + 1``: one compiled call for
+    the single env's step (the caller makes sure that no window or noise refill falls between
+    them). Returns how many rows used up their noise block."""
+    step_episodes(
+        motor_action,
+        level_request,
+        column,
+        episodes,
+        windows,
+        has_contact_events,
+        deflection_limit,
+        reward_weights,
+        reward,
+        terminated,
+        truncated,
+        joints,
+        tables,
+        constants,
+    )
+    exhausted = observe_episodes(
+        obs,
+        column + 1,
+        episodes[3],
+        windows[0],
+        reference_offsets,
+        reference_columns,
+        entry_columns,
+        joints,
+        noise,
+        tables,
+        constants,
+    )
+    episode_truth(truth, column + 1, windows[0], joints, tables, constants)
+    return exhausted

@@ -271,6 +271,60 @@ class Task:
             self._refill_windows()  # the next step would read past the end of the window
         return reward, terminated, truncated
 
+    def step_observe(
+        self,
+        motor_action: np.ndarray,
+        level_request: np.ndarray,
+        rngs: Sequence[np.random.Generator],
+        out: np.ndarray,
+        truth: np.ndarray,
+    ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """:meth:`step`, then :meth:`observation` into ``out`` and :meth:`truth` into ``truth``
+        (6, N): the same numbers, in one compiled call
+        (:func:`dvsa_gym.kernels.step_observe_episodes`) unless a window or noise refill is due
+        in between (then the three calls). ``motor_action`` (N,) float64 and ``level_request``
+        (N,) intp must be C-contiguous (what :func:`dvsa_gym.env.validate_action` returns)."""
+        sim = self.sim
+        column = self._column()
+        if sim._noise_due or column + 1 + self._lookahead >= self._window_size:
+            reward, terminated, truncated = self.step(motor_action, level_request)
+            self.observation(rngs, out)
+            truth[...] = self.truth()
+            return reward, terminated, truncated
+        n = self.num_envs
+        reward = np.empty(n)
+        terminated = np.empty(n, dtype=bool)
+        truncated = np.empty(n, dtype=bool)
+        try:
+            exhausted = kernels.step_observe_episodes(
+                motor_action,
+                level_request,
+                column,
+                self._episodes(),
+                self._windows,
+                self._has_contact_events,
+                self._deflection_limit,
+                self._reward_weights,
+                reward,
+                terminated,
+                truncated,
+                out,
+                self._preview_offsets,
+                self._reference_columns,
+                self._entry_columns,
+                truth,
+                sim._joints(),
+                sim._noise(),
+                sim._tables(),
+                sim._constants,
+            )
+        except ValueError:
+            raise ValueError(
+                f"level_request must be in [0, {self.params.num_levels - 1}], got {level_request}"
+            ) from None
+        sim._count_reading(exhausted)
+        return reward, terminated, truncated
+
     # ------------------------------------------------------------------ outputs
     def observation(
         self, rngs: Sequence[np.random.Generator], out: np.ndarray | None = None
