@@ -211,16 +211,21 @@ class Simulator:
         K = dynamics.stage_stiffness_rows(
             np.array([p.level_stiffness for p in drawn]), self.params.switch_stages
         )
-        A, B = dynamics.plant_matrices(drawn, K)
-        # All (contact, stage) modes of all rows in one batched exact ZOH, no BLAS threads
-        # (written in place when every row is drawn).
-        A = A.reshape(len(rows), -1, 4, 4)
-        B = B.reshape(len(rows), -1, 4, 3)
-        if rows.size == self.num_envs and self._G.flags.c_contiguous:
-            dynamics.zoh_modes(A, B, self.sim_period, out=self._G.reshape(A.shape[:2] + (4, 7)))
-        else:
-            modes = dynamics.zoh_modes(A, B, self.sim_period)
-            self._G[rows] = modes.reshape((len(rows),) + self._G.shape[1:])
+        # All (contact, stage) modes of the rows in batched exact ZOHs (no BLAS threads), in
+        # chunks of RANDOMIZE_CHUNK rows so that A and B stay in cache; written in place when
+        # every row is drawn.
+        in_place = rows.size == self.num_envs and self._G.flags.c_contiguous
+        for first in range(0, rows.size, RANDOMIZE_CHUNK):
+            chunk = slice(first, first + RANDOMIZE_CHUNK)
+            A, B = dynamics.plant_matrices(drawn[chunk], K[chunk])
+            A = A.reshape(A.shape[0], -1, 4, 4)
+            B = B.reshape(B.shape[0], -1, 4, 3)
+            if in_place:
+                out = self._G[chunk].reshape(A.shape[:2] + (4, 7))
+                dynamics.zoh_modes(A, B, self.sim_period, out=out)
+            else:
+                modes = dynamics.zoh_modes(A, B, self.sim_period)
+                self._G[rows[chunk]] = modes.reshape((A.shape[0],) + self._G.shape[1:])
         self._K[rows] = K
         for i, p in zip(rows, drawn, strict=True):
             self.true_params[i] = p
@@ -355,6 +360,8 @@ class Simulator:
         )
 
 
+RANDOMIZE_CHUNK = 32
+"""Rows whose randomized plants are discretized together (their A and B, 2 MiB, stay in cache)."""
 _MEASUREMENT_COLUMNS = np.arange(5)
 """Columns of :meth:`Simulator.measure`'s (N, 5) buffer, in :class:`Measurement`'s order."""
 
