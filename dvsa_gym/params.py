@@ -348,6 +348,36 @@ def nonidealities_preset(name: str) -> NonIdealities:
         ) from None
 
 
+RANDOMIZED_FIELDS = ("motor_inertia", "load_inertia", "motor_damping", "load_damping")
+"""The fields that ``param_randomization`` draws per episode (with each level's K)."""
+
+
+def check_randomization(params: DVSAParams, nonidealities: NonIdealities) -> None:
+    """Refuse a randomization that can draw a plant outside :data:`PARAM_RANGES`: every field
+    of :data:`RANDOMIZED_FIELDS` times (1 -/+ f), and each level's K times (1 -/+ f_K), must stay
+    in range, so that no reset ever fails. ValueError names the field and the fraction."""
+    f, f_K = nonidealities.param_randomization, nonidealities.stiffness_fraction
+    for factor in (1.0 - f, 1.0 + f):
+        for name in RANDOMIZED_FIELDS:
+            value = getattr(params, name) * factor
+            low, high, low_open = PARAM_RANGES[name]
+            try:
+                _check_range(f"DVSAParams.{name}", value, low, high, low_open)
+            except ValueError as error:
+                raise ValueError(
+                    f"NonIdealities.param_randomization = {f:g} can draw {error}; narrow the "
+                    f"randomization or move DVSAParams.{name} ({getattr(params, name)!r}) inside "
+                    "its range"
+                ) from None
+    scale = params.level_stiffness_scale or (1.0,) * params.num_levels
+    for factor in (1.0 - f_K, 1.0 + f_K):
+        if f_K > 0 and any(not 0.01 <= s * factor <= 100.0 for s in scale):
+            raise ValueError(
+                f"NonIdealities.stiffness_randomization = {f_K:g} can draw a "
+                "DVSAParams.level_stiffness_scale factor outside [0.01, 100]"
+            )
+
+
 def randomized(
     params: DVSAParams, fraction: float, rng, stiffness_fraction: float | None = None
 ) -> DVSAParams:
@@ -382,6 +412,8 @@ __all__ = [
     "PARAM_RANGES",
     "PRESETS",
     "NONIDEALITY_PRESETS",
+    "RANDOMIZED_FIELDS",
+    "check_randomization",
     "preset",
     "nonidealities_preset",
     "randomized",

@@ -21,6 +21,7 @@ from dvsa_gym.observation import DEFAULT_PREVIEW_TIMES, ObservationLayout
 from dvsa_gym.params import (
     DVSAParams,
     NonIdealities,
+    check_randomization,
     nonidealities_preset,
     preset,
 )
@@ -195,6 +196,7 @@ class Task:
         self.config = config
         self.params = config.resolved_params()
         self.nonidealities = config.resolved_nonidealities()
+        check_randomization(self.params, self.nonidealities)
         self.num_envs = num_envs
         self.layout = ObservationLayout(tuple(config.preview_times))
         dt = config.control_period
@@ -314,15 +316,10 @@ class Task:
         disturbances, stiffness request and contact, so that each step is a look-up."""
         if rows.size == 0:
             return
-        columns = np.arange(first_column, self._window_size)
-        t = (self._window_start[rows, None] + columns[None, :]) * self.config.control_period
-        schedules = self.batch.schedules_rows(rows, t[:, : WINDOW_STEPS - first_column])
-        samples = (self.batch.reference_rows(rows, t), *schedules)
-        for window, sampled in zip(self._windows, samples, strict=True):
-            if rows.size == self.num_envs:  # every row: a tiled transpose
-                kernels.transpose_into(window, np.ascontiguousarray(sampled), first_column)
-            else:
-                window[first_column:, rows] = sampled.T
+        dt = self.config.control_period
+        # each written into its window in one compiled pass
+        self.batch.reference_into(rows, first_column, self._window_start, dt, self._window)
+        self.batch.schedules_into(rows, first_column, self._window_start, dt, self._windows[1:])
 
     def _refill_windows(self) -> None:
         """Start a new window at the current step of every row (when the next step would run
@@ -376,6 +373,61 @@ class Task:
             ) from None
         if column + 1 + self._lookahead >= self._window_size:
             self._refill_windows()  # the next step would read past the end of the window
+        return reward, terminated, truncated
+
+    def step_observe(
+        self,
+        motor_action: np.ndarray,
+        level_request: np.ndarray,
+        rngs: Sequence[np.random.Generator],
+        out: np.ndarray,
+        truth: np.ndarray,
+    ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """:meth:`step`, then :meth:`observation` into ``out`` and :meth:`truth` into ``truth``
+        (6, N): the same numbers, in one compiled call
+        (:func:`dvsa_gym.kernels.step_observe_episodes`) unless a window or noise refill is due
+        in between (then the three calls). ``motor_action`` (N,) float64 and ``level_request``
+        (N,) intp must be C-contiguous (what :func:`dvsa_gym.env.validate_action` returns)."""
+        sim = self.sim
+        column = self._column()
+        if sim._noise_due or column + 1 + self._lookahead >= self._window_size:
+            reward, terminated, truncated = self.step(motor_action, level_request)
+            self.observation(rngs, out)
+            truth[...] = self.truth()
+            return reward, terminated, truncated
+        n = self.num_envs
+        reward = np.empty(n)
+        terminated = np.empty(n, dtype=bool)
+        truncated = np.empty(n, dtype=bool)
+        try:
+            exhausted = kernels.step_observe_episodes(
+                motor_action,
+                level_request,
+                column,
+                self._episodes(),
+                self._windows,
+                self._has_contact_events,
+                self._deflection_limit,
+                self._joint_torque_limit,
+                self._reward_weights,
+                reward,
+                terminated,
+                truncated,
+                out,
+                self._preview_offsets,
+                self._reference_columns,
+                self._entry_columns,
+                truth,
+                sim._joints(),
+                sim._noise(),
+                sim._tables(),
+                sim._constants,
+            )
+        except ValueError:
+            raise ValueError(
+                f"level_request must be in [0, {self.params.num_levels - 1}], got {level_request}"
+            ) from None
+        sim._count_reading(exhausted)
         return reward, terminated, truncated
 
     # ------------------------------------------------------------------ outputs

@@ -336,3 +336,11 @@ def test_fuzz_every_input_is_refused_naming_a_field_or_runs_finite(scenario, par
         assert all(math.isfinite(v) for v in info.values() if isinstance(v, float))
         if terminated or truncated:
             obs, info = env.reset()
+
+
+def test_a_randomization_that_can_leave_the_ranges_is_refused_when_the_env_is_built():
+    edge = DVSAParams(motor_inertia=PARAM_RANGES["motor_inertia"][0])
+    DVSATorqueEnv(params=edge, nonidealities="realistic")  # not randomized: fine
+    drawn = r"param_randomization = 0.3 can draw DVSAParams.motor_inertia"
+    with pytest.raises(ValueError, match=drawn):
+        DVSATorqueEnv(params=edge, nonidealities="training")

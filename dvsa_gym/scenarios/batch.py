@@ -370,6 +370,58 @@ class ScenarioBatch:
             out.append(total)
         return out[0], out[1]
 
+    def schedules_into(
+        self,
+        rows: np.ndarray,
+        first_column: int,
+        window_start: np.ndarray,
+        control_period: float,
+        windows: tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray],
+    ) -> None:
+        """:meth:`schedules_rows` of ``rows`` on the control grid, written straight into the
+        window columns ``first_column`` ... of ``windows`` = (d_m, d_l, requested_level,
+        contact), each (W, N), whose column c of row i is step ``window_start[i] + c``
+        (:func:`dvsa_gym.kernels.fill_schedules`, one compiled pass, the same numbers)."""
+        from dvsa_gym import kernels
+
+        names = ("start", "end", "amplitude", "omega", "phase")
+        sides = [tuple(self._disturbance[side][k] for k in names) for side in ("motor", "load")]
+        kernels.fill_schedules(
+            np.ascontiguousarray(rows, dtype=np.intp),
+            int(first_column),
+            window_start,
+            float(control_period),
+            (self.initial_level, self._request_t, self._request_level),
+            (self.initial_contact, self._event_t, self._event_on),
+            sides[0],
+            sides[1],
+            windows,
+        )
+
+    def reference_into(
+        self,
+        rows: np.ndarray,
+        first_column: int,
+        window_start: np.ndarray,
+        control_period: float,
+        window: np.ndarray,
+    ) -> None:
+        """:meth:`reference_rows` of ``rows`` on the control grid, written straight into the
+        window columns ``first_column`` ... of ``window`` (W, N), whose column c of row i is
+        step ``window_start[i] + c`` (:func:`dvsa_gym.kernels.fill_reference`, one compiled
+        pass, the same numbers)."""
+        from dvsa_gym import kernels
+
+        kernels.fill_reference(
+            np.ascontiguousarray(rows, dtype=np.intp),
+            int(first_column),
+            window_start,
+            float(control_period),
+            self._piece_start,
+            self._coefficients,
+            window,
+        )
+
     def schedules_rows(
         self, subset: np.ndarray, t: np.ndarray
     ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
@@ -398,11 +450,21 @@ class ScenarioBatch:
             total = np.zeros(t.shape)
             for j, sine in self._disturbance_columns[side]:
                 active = (t >= arrays["start"][j]) & (t < arrays["end"][j])
-                if sine:
-                    value = np.sin(arrays["omega"][j] * t + arrays["phase"][j])
-                    value *= arrays["amplitude"][j]
-                else:
-                    value = arrays["amplitude"][j]
-                total += value * active
+                if not sine:
+                    total += arrays["amplitude"][j] * active
+                    continue
+                # sin only on the rows whose sine is on in this window; a step row is
+                # A sin(0 t + pi/2) = A exactly, an inactive row adds 0
+                wave = (arrays["omega"][j, :, 0] != 0.0) & active.any(axis=1)
+                steps = np.flatnonzero(~wave)
+                wave = np.flatnonzero(wave)
+                if steps.size == len(subset):
+                    total += arrays["amplitude"][j] * active
+                    continue
+                if steps.size:
+                    total[steps] += arrays["amplitude"][j, steps] * active[steps]
+                value = np.sin(arrays["omega"][j, wave] * t[wave] + arrays["phase"][j, wave])
+                value *= arrays["amplitude"][j, wave]
+                total[wave] += value * active[wave]
             totals.append(total)
         return totals[0], totals[1], level, on

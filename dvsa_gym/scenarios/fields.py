@@ -4,6 +4,7 @@ value and what is allowed."""
 from __future__ import annotations
 
 import dataclasses
+import functools
 import math
 from collections.abc import Mapping, Sequence
 
@@ -61,12 +62,15 @@ FIELD_BOUNDS: dict[str, tuple[float, str]] = {
 def _number(field: str, value: object) -> float:
     """``value`` as a finite float within its field's bound (:data:`FIELD_BOUNDS`); bools and
     non-numbers are refused."""
+    bound = FIELD_BOUNDS.get(field)
+    if type(value) is float and math.isfinite(value):  # the common case, checked first
+        if bound is None or abs(value) <= bound[0]:
+            return value
     if isinstance(value, bool) or not isinstance(value, int | float | np.integer | np.floating):
         raise ScenarioError(field, f"must be a number, got {value!r}")
     value = float(value)
     if not math.isfinite(value):
         raise ScenarioError(field, f"must be finite, got {value!r}")
-    bound = FIELD_BOUNDS.get(field)
     if bound is not None and abs(value) > bound[0]:
         limit, unit = bound
         symmetric = f"in [-{limit:g}, {limit:g}] {unit}"
@@ -115,9 +119,15 @@ def _set(obj: object, name: str, value: object) -> None:
     object.__setattr__(obj, name, value)
 
 
+@functools.cache
+def _fields(cls: type) -> tuple[dataclasses.Field, ...]:
+    """``dataclasses.fields`` of a dataclass, looked up once per class."""
+    return dataclasses.fields(cls)
+
+
 def _check_unused(obj: object, kind: str, used: Sequence[str], fields: Sequence[str]) -> None:
     """Refuse fields that ``kind`` does not use but that were given a non-default value."""
-    for f in dataclasses.fields(obj):
+    for f in _fields(type(obj)):
         if f.name in fields and f.name not in used and getattr(obj, f.name) != f.default:
             raise ScenarioError(
                 f.name,
