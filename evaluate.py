@@ -31,6 +31,23 @@ DEFAULT_OUT = Path("runs/evaluate")
 DEFAULT_SUITE = "benchmark"
 
 
+def _integer(minimum: int):
+    """An argparse type: an integer >= ``minimum``."""
+
+    def parse(text: str) -> int:
+        try:
+            value = int(text)
+        except ValueError:
+            raise argparse.ArgumentTypeError(
+                f"must be an integer >= {minimum}, got {text!r}"
+            ) from None
+        if value < minimum:
+            raise argparse.ArgumentTypeError(f"must be >= {minimum}, got {text!r}")
+        return value
+
+    return parse
+
+
 def parse_args(argv: list[str] | None = None) -> argparse.Namespace:
     parser = argparse.ArgumentParser(
         prog="python evaluate.py",
@@ -68,13 +85,17 @@ def parse_args(argv: list[str] | None = None) -> argparse.Namespace:
     seeds = parser.add_mutually_exclusive_group()
     seeds.add_argument(
         "--episodes",
-        type=int,
+        type=_integer(1),
         metavar="N",
         help="episodes per case, seeds 0 ... N-1 (overrides the suites' seeds; default: the "
         "suite's seeds, 1 episode (seed 0) for --scenario)",
     )
     seeds.add_argument(
-        "--seeds", type=int, nargs="+", metavar="S", help="explicit seeds, one episode each"
+        "--seeds",
+        type=_integer(0),
+        nargs="+",
+        metavar="S",
+        help="explicit seeds (integers >= 0), one episode each",
     )
     parser.add_argument(
         "--nonidealities",
@@ -174,6 +195,9 @@ def main(argv: list[str] | None = None) -> int:
     except (ValueError, FileNotFoundError) as error:
         print(f"evaluate.py: error: {error}", file=sys.stderr)
         return 2
+    for label, policy in policies.items():  # e.g. a model whose run was interrupted
+        for note in getattr(policy, "notes", ()):
+            console.print(f"[yellow]note:[/] {label}: {note}")
 
     episodes = sum(len(c.seeds) for c in cases) * len(policies)
     console.print(

@@ -9,7 +9,13 @@ Eq. RL1) and decided every ``--decision-period`` seconds; training uses seeded `
 scenarios with per-episode ±30 % parameter randomization and the realistic non-idealities on
 (the ``training`` preset). A fixed validation suite (other seeds) feeds ``EvalCallback``, which
 keeps the best model; control metrics go to TensorBoard next to the reward. Every file is
-written atomically; Ctrl-C leaves a loadable ``checkpoint.zip`` that ``--resume`` continues.
+written atomically, and every model zip carries a record binding it to its task
+(docs/residual.md, "Model files"); Ctrl-C or SIGTERM leaves a loadable ``checkpoint.zip`` that
+``--resume`` continues, and a failed or refused resume writes nothing.
+
+Resuming trusts the file: ``--resume`` loads the checkpoint with stable-baselines3's full
+loader, which unpickles its ``data`` entry and can run code from it. Resume only checkpoints you
+trust. Evaluation (``evaluate.py``, ``agents.residual.load_policy``) loads only tensors.
 """
 
 from __future__ import annotations
@@ -54,9 +60,42 @@ DEFAULTS: dict[str, Any] = {
 }
 
 
+def _number(kind: type, minimum: float, strict: bool = False):
+    """An argparse type: a finite ``kind`` >= ``minimum`` (> if ``strict``)."""
+    relation = ">" if strict else ">="
+
+    def parse(text: str):
+        try:
+            value = kind(text)
+        except ValueError:
+            raise argparse.ArgumentTypeError(
+                f"must be {'an integer' if kind is int else 'a number'} {relation} {minimum}, "
+                f"got {text!r}"
+            ) from None
+        if not (math.isfinite(value) and (value > minimum if strict else value >= minimum)):
+            raise argparse.ArgumentTypeError(f"must be {relation} {minimum}, got {text!r}")
+        return value
+
+    return parse
+
+
+POSITIVE_INT = _number(int, 1)
+NON_NEGATIVE_INT = _number(int, 0)
+POSITIVE_FLOAT = _number(float, 0.0, strict=True)
+NON_NEGATIVE_FLOAT = _number(float, 0.0)
+RESUME_HELP = (
+    "continue training from a checkpoint or model .zip; the run's task and options carry over "
+    "(a task flag that differs is refused unless --override-config). Resuming TRUSTS THE FILE: "
+    "SB3's full loader unpickles it and can run code from it; resume only files you trust "
+    "(evaluation loads only tensors)"
+)
+
+
 def parse_args(argv: list[str] | None = None) -> dict[str, Any]:
     parser = argparse.ArgumentParser(
-        description=__doc__.split("\n\n")[0], formatter_class=argparse.RawDescriptionHelpFormatter
+        description=__doc__.split("\n\n")[0],
+        epilog=__doc__.split("\n\n")[-1],
+        formatter_class=argparse.RawDescriptionHelpFormatter,
     )
     add = parser.add_argument
     add("--algo", choices=["ppo", "sac"], help=f"RL algorithm (default {DEFAULTS['algo']})")
@@ -67,30 +106,40 @@ def parse_args(argv: list[str] | None = None) -> dict[str, Any]:
     )
     add(
         "--timesteps",
-        type=int,
+        type=POSITIVE_INT,
         help=f"agent decisions to train for (default {DEFAULTS['timesteps']:,})",
     )
     add(
         "--n-envs",
-        type=int,
+        type=POSITIVE_INT,
         help=f"parallel envs, stepped in one NumPy call (default {DEFAULTS['n_envs']})",
     )
-    add("--seed", type=int, help=f"training seed; env i uses seed + i (default {DEFAULTS['seed']})")
+    add(
+        "--seed",
+        type=NON_NEGATIVE_INT,
+        help=f"training seed; env i uses seed + i (default {DEFAULTS['seed']})",
+    )
     add("--logdir", help=f"TensorBoard log folder (default {DEFAULTS['logdir']})")
     add(
         "--out",
         help=f"model folder: model.zip, checkpoint.zip, config.json (default {DEFAULTS['out']})",
     )
-    add("--resume", metavar="PATH", help="continue training from a checkpoint or model .zip")
+    add("--resume", metavar="PATH", help=RESUME_HELP)
+    add(
+        "--override-config",
+        action="store_true",
+        help="with --resume: train on with task flags that differ from the checkpoint's "
+        "(recorded in config.json under overrides)",
+    )
     add("--config", metavar="FILE", help="JSON file with any of these options (flags override it)")
     add(
         "--residual-scale",
-        type=float,
+        type=POSITIVE_FLOAT,
         help=f"residual bound s, fraction of tau_max (default {DEFAULTS['residual_scale']})",
     )
     add(
         "--residual-penalty",
-        type=float,
+        type=NON_NEGATIVE_FLOAT,
         help="weight c_a of the residual penalty -c_a a^2 in the reward "
         f"(default {DEFAULTS['residual_penalty']})",
     )
@@ -102,58 +151,62 @@ def parse_args(argv: list[str] | None = None) -> dict[str, Any]:
     )
     add(
         "--residual-highpass",
-        type=float,
+        type=NON_NEGATIVE_FLOAT,
         metavar="TAU_H",
         help="time constant [s] of the high-pass on the residual, Eq. (RL4); 0 = off "
         f"(default {DEFAULTS['residual_highpass']})",
     )
     add(
         "--decision-period",
-        type=float,
+        type=POSITIVE_FLOAT,
         help=f"seconds between agent decisions (default {DEFAULTS['decision_period']})",
     )
     add(
         "--eval-freq",
-        type=int,
+        type=POSITIVE_INT,
         help=f"decisions between validations (default {DEFAULTS['eval_freq']:,})",
     )
     add(
         "--validation-episodes",
-        type=int,
+        type=POSITIVE_INT,
         help=f"fixed validation episodes (default {DEFAULTS['validation_episodes']})",
     )
     add(
         "--critic-warmup",
-        type=int,
+        type=NON_NEGATIVE_INT,
         help=f"decisions with only the critic learning (default {DEFAULTS['critic_warmup']:,})",
     )
     add(
         "--checkpoint-freq",
-        type=int,
+        type=POSITIVE_INT,
         help=f"decisions between checkpoints (default {DEFAULTS['checkpoint_freq']:,})",
     )
     add(
         "--random-duration",
-        type=float,
+        type=POSITIVE_FLOAT,
         help=f"length of each random training scenario [s] (default {DEFAULTS['random_duration']})",
     )
     add(
         "--n-steps",
-        type=int,
+        type=POSITIVE_INT,
         help=f"PPO: decisions per env per rollout (default {DEFAULTS['n_steps']})",
     )
     add(
         "--batch-size",
-        type=int,
+        type=POSITIVE_INT,
         help=f"minibatch size of each gradient step (default {DEFAULTS['batch_size']})",
     )
     add(
         "--n-epochs",
-        type=int,
+        type=POSITIVE_INT,
         help=f"PPO: passes over each rollout (default {DEFAULTS['n_epochs']})",
     )
     add("--gamma", type=float, help=f"discount per decision (default {DEFAULTS['gamma']})")
-    add("--learning-rate", type=float, help=f"Adam step size (default {DEFAULTS['learning_rate']})")
+    add(
+        "--learning-rate",
+        type=POSITIVE_FLOAT,
+        help=f"Adam step size (default {DEFAULTS['learning_rate']})",
+    )
     add(
         "--lr-schedule",
         choices=["constant", "linear"],
@@ -175,6 +228,7 @@ def parse_args(argv: list[str] | None = None) -> dict[str, Any]:
     )
     args = vars(parser.parse_args(argv))
     options = dict(DEFAULTS)
+    given = {k for k, v in args.items() if v is not None and k in DEFAULTS}
     if args.get("config"):
         path = Path(args["config"])
         try:
@@ -187,19 +241,37 @@ def parse_args(argv: list[str] | None = None) -> dict[str, Any]:
                 f"--config {path}: unknown keys {sorted(unknown)}; allowed {sorted(DEFAULTS)}"
             )
         options.update(from_file)
+        given |= set(from_file)
     options.update({k: v for k, v in args.items() if v is not None and k in DEFAULTS})
     options["resume"] = args.get("resume")
-    for key in (
-        "timesteps",
-        "n_envs",
-        "eval_freq",
-        "validation_episodes",
-        "n_steps",
-        "batch_size",
-        "n_epochs",
-    ):
-        if int(options[key]) < 1:
-            parser.error(f"--{key.replace('_', '-')} must be >= 1, got {options[key]}")
+    options["override_config"] = bool(args.get("override_config"))
+    options["given"] = sorted(given)
+    if options["resume"] is not None and not Path(options["resume"]).is_file():
+        parser.error(f"--resume {options['resume']}: no such file")
+    if options["override_config"] and options["resume"] is None:
+        parser.error("--override-config needs --resume (it overrides a resumed run's task)")
+    checks = {
+        "timesteps": POSITIVE_INT,
+        "n_envs": POSITIVE_INT,
+        "eval_freq": POSITIVE_INT,
+        "validation_episodes": POSITIVE_INT,
+        "n_steps": POSITIVE_INT,
+        "batch_size": POSITIVE_INT,
+        "n_epochs": POSITIVE_INT,
+        "checkpoint_freq": POSITIVE_INT,
+        "critic_warmup": NON_NEGATIVE_INT,
+        "seed": NON_NEGATIVE_INT,
+        "random_duration": POSITIVE_FLOAT,
+    }
+    for key, check in checks.items():  # the values of --config, which argparse did not see
+        try:
+            if isinstance(options[key], bool) or (
+                check in (POSITIVE_INT, NON_NEGATIVE_INT) and not isinstance(options[key], int)
+            ):
+                raise argparse.ArgumentTypeError(f"must be an integer, got {options[key]!r}")
+            check(str(options[key]))
+        except argparse.ArgumentTypeError as error:
+            parser.error(f"--{key.replace('_', '-')}: {error}")
     try:
         residual_config(options)
     except (TypeError, ValueError) as error:

@@ -101,6 +101,32 @@ class ResidualConfig:
         }
 
 
+def differences(expected: Any, found: Any, prefix: str = "") -> list[tuple[str, Any, Any]]:
+    """(field, expected, found) for every leaf where two JSON values differ; a field is a dotted
+    path (``residual.base``)."""
+    if isinstance(expected, dict) and isinstance(found, dict):
+        out = []
+        for key in sorted(set(expected) | set(found), key=str):
+            name = f"{prefix}.{key}" if prefix else str(key)
+            if key not in found:
+                out.append((name, expected[key], "<missing>"))
+            elif key not in expected:
+                out.append((name, "<missing>", found[key]))
+            else:
+                out += differences(expected[key], found[key], name)
+        return out
+    if expected != found:
+        return [(prefix, expected, found)]
+    return []
+
+
+def describe_differences(diffs: list[tuple[str, Any, Any]], left: str, right: str) -> str:
+    """``field is X in <left>, Y in <right>`` for each difference (the first three)."""
+    parts = [f"{name} is {a!r} in {left}, {b!r} in {right}" for name, a, b in diffs[:3]]
+    more = f" (and {len(diffs) - 3} more)" if len(diffs) > 3 else ""
+    return "; ".join(parts) + more
+
+
 def save_config(directory: Path, config: ResidualConfig, extra: dict[str, Any]) -> None:
     """Write ``config.json`` atomically: the residual task, its signature and run metadata."""
     data = {"residual": dataclasses.asdict(config), "signature": config.env_signature(), **extra}
@@ -118,10 +144,15 @@ def load_config(directory: str | Path) -> dict[str, Any]:
         config = ResidualConfig(**data["residual"])
     except (json.JSONDecodeError, KeyError, TypeError, ValueError) as error:
         raise ValueError(f"model config {str(path)!r} is corrupt: {error}") from None
-    if data.get("signature") != json.loads(json.dumps(config.env_signature())):
+    diffs = differences(json.loads(json.dumps(config.env_signature())), data.get("signature"))
+    if diffs:
         raise ValueError(
             f"model config {str(path)!r} was written for another env configuration: "
-            f"{data.get('signature')} != {config.env_signature()}"
+            + describe_differences(
+                [(f"signature.{n}" if n else "signature", a, b) for n, a, b in diffs],
+                "the signature of its residual config",
+                "its signature",
+            )
         )
     data["config"] = config
     return data

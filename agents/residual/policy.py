@@ -12,7 +12,6 @@ import numpy as np
 
 from agents.classical import make_controller
 from agents.residual.config import MODEL_FILE, ResidualConfig, load_config
-from agents.residual.env import observation_space
 from agents.residual.features import features
 from agents.residual.shaping import AppliedResidual
 from dvsa_gym.observation import ObservationLayout
@@ -30,6 +29,8 @@ class ResidualPolicy:
     params: DVSAParams
     layout: ObservationLayout = field(default_factory=ObservationLayout)
     name: str = "residual"
+    notes: tuple[str, ...] = ()
+    """What a reader should know about the model's run (an interrupted run, say)."""
 
     def __post_init__(self) -> None:
         self._actors = {d: model_actor(self.model, d) for d in (True, False)}
@@ -136,35 +137,61 @@ def model_actor(model: Any, deterministic: bool = True) -> Callable[[np.ndarray]
 def load_policy(
     path: str | Path, params: DVSAParams | None = None, control_period: float = 1e-4
 ) -> ResidualPolicy:
-    """Load a trained residual model folder (``model.zip`` + ``config.json``).
+    """Load a trained residual model folder (``model.zip`` + ``config.json``) for inference.
 
-    Raises ValueError if the folder or file is missing, corrupt, or was trained for another
-    env configuration (control period, base, residual scale, observation).
+    Nothing from the file is executed: the network is rebuilt from the JSON record inside the
+    zip (``dvsa_gym.json``, :mod:`agents.residual.modelfile`) and only its tensors are loaded
+    (``torch.load(weights_only=True)``); SB3's pickled ``data`` entry is never read.
+
+    Raises ValueError naming the file and the field if the folder or file is missing or
+    corrupt, if the weights are not the ones config.json records (``files``), or if the model
+    was trained for another task or env configuration than config.json says (the record's
+    ``residual``, ``signature``, ``policy``, ``run_name``) or than the env runs at
+    (``control_period``).
     """
-    from stable_baselines3 import PPO, SAC
+    from agents.residual.config import describe_differences, differences
+    from agents.residual.folder import RUNNING, run_notes
+    from agents.residual.modelfile import FORMAT, load_model_file
 
     path = Path(path)
     model_file = path / MODEL_FILE if path.is_dir() else path
     if not model_file.is_file():
         raise ValueError(f"model file {str(model_file)!r} does not exist")
     data = load_config(model_file.parent)
+    config_file = str(model_file.parent / "config.json")
     config: ResidualConfig = data["config"]
+    if data.get("format") != FORMAT:
+        raise ValueError(
+            f"model config {config_file!r}: field format must be {FORMAT}, got "
+            f"{data.get('format')!r} (a folder written before model files were bound to their "
+            "config: `python -m agents.residual.modelfile rebind FOLDER` binds it, trusting it)"
+        )
     if not math.isclose(config.control_period, control_period):
         raise ValueError(
             f"model {str(model_file)!r} was trained at control_period {config.control_period} s, "
             f"the env runs at {control_period} s"
         )
-    algo = {"PPO": PPO, "SAC": SAC}.get(str(data.get("algo", "PPO")).upper())
-    if algo is None:
-        raise ValueError(f"model config names unknown algo {data.get('algo')!r}")
-    try:
-        model = algo.load(model_file, device="cpu")
-    except Exception as error:  # zip/pickle/torch errors: report as a corrupt file
-        raise ValueError(f"model file {str(model_file)!r} is corrupt: {error}") from None
-    expected = observation_space(config).shape
-    if model.observation_space.shape != expected:
+    model = load_model_file(model_file, config)
+    record = model.record
+    expected = {
+        "policy": data.get("policy"),
+        "task_sha256": data.get("task_sha256"),
+        "run_name": data.get("run_name"),
+    }
+    diffs = differences(expected, {key: record.get(key) for key in expected})
+    entry = data.get("files", {}).get(model_file.name) if model_file.parent else None
+    if entry is None and data.get("status") != RUNNING:
+        diffs.append((f"files.{model_file.name}", "<missing>", record["weights_sha256"]))
+    elif entry is not None and entry.get("sha256") != record["weights_sha256"]:
+        if data.get("status") != RUNNING:  # while training, the zip is written first
+            diffs.append(
+                (f"files.{model_file.name}.sha256", entry.get("sha256"), record["weights_sha256"])
+            )
+    if diffs:
         raise ValueError(
-            f"model {str(model_file)!r} expects observations of shape "
-            f"{model.observation_space.shape}, the residual env gives {expected}"
+            f"model file {str(model_file)!r} is not the model {config_file!r} describes: "
+            + describe_differences(diffs, config_file, "the model file")
         )
-    return ResidualPolicy(model, config, params if params is not None else DVSAParams())
+    policy = ResidualPolicy(model, config, params if params is not None else DVSAParams())
+    policy.notes = tuple(run_notes(data, model_file.parent))
+    return policy

@@ -3,6 +3,7 @@ model folder it writes (docs/residual.md). ``train.py`` is its command line."""
 
 from __future__ import annotations
 
+import dataclasses
 import platform
 import sys
 import time
@@ -88,12 +89,155 @@ def build_model(options: dict[str, Any], env, tensorboard_log: str):
     return model
 
 
+TASK_OPTIONS = (
+    "base",
+    "residual_scale",
+    "residual_penalty",
+    "switch_gate",
+    "residual_highpass",
+    "decision_period",
+    "random_duration",
+)
+"""train.py's options that are fields of the :class:`ResidualConfig` (the task)."""
+
+
+class Refused(ValueError):
+    """A run refused before it wrote anything (train.py exits with status 2)."""
+
+
+def _resume_plan(options: dict[str, Any], out: Path) -> dict[str, Any]:
+    """Everything a resume needs that can refuse it, read before anything is written: the
+    checkpoint's record, the folder's ``config.json`` and ``model.zip``; fills the task options
+    that were not given from the checkpoint's, and lists the overrides.
+
+    Raises :class:`Refused` naming the file and the field."""
+    from agents.residual import CONFIG_FILE, MODEL_FILE, load_config
+    from agents.residual.config import describe_differences, differences
+    from agents.residual.modelfile import read_record, task_record
+
+    checkpoint = Path(options["resume"])
+    previous = None
+    if (out / CONFIG_FILE).is_file():
+        try:
+            previous = load_config(out)
+        except ValueError as error:
+            raise Refused(f"cannot resume into {str(out)!r}: {error}") from None
+    try:
+        record = read_record(checkpoint, missing_ok=True)
+    except ValueError as error:
+        raise Refused(f"cannot resume from {str(checkpoint)!r}: {error}") from None
+    if record is not None:
+        trained = dict(record["residual"])
+        source = f"the checkpoint {str(checkpoint)!r}"
+        algo = record["policy"]["algo"].lower()
+    elif previous is not None:  # a format-1 checkpoint: its run's config.json says the task
+        trained = dataclasses.asdict(previous["config"])
+        source = f"{str(out / CONFIG_FILE)!r}"
+        algo = str(previous.get("algo", options["algo"])).lower()
+    else:
+        raise Refused(
+            f"cannot resume from {str(checkpoint)!r}: it has no dvsa_gym.json record and "
+            f"{str(out / CONFIG_FILE)!r} does not exist, so nothing says which task it was "
+            "trained for"
+        )
+    given = set(options.get("given", ()))
+    if previous is not None:  # the run's other options carry over unless a flag changes them
+        for key, value in previous.get("options", {}).items():
+            if key in options and key not in given and key not in (*TASK_OPTIONS, "out"):
+                options[key] = value
+    if "algo" in given and options["algo"] != algo:
+        raise Refused(
+            f"cannot resume from {str(checkpoint)!r}: it is a {algo.upper()} model, --algo asks "
+            f"for {options['algo']!r} (field algo; allowed: {algo!r})"
+        )
+    options["algo"] = algo
+    overrides, refused = [], []
+    for key in TASK_OPTIONS:
+        if key not in given:
+            options[key] = trained[key]
+        elif options[key] != trained[key]:
+            change = {"field": f"residual.{key}", "from": trained[key], "to": options[key]}
+            (overrides if options.get("override_config") else refused).append(change)
+    if refused:
+        listed = "; ".join(
+            f"{c['field']} is {c['from']!r} in {source}, {c['to']!r} in the flags" for c in refused
+        )
+        raise Refused(
+            f"cannot resume from {str(checkpoint)!r} with another task: {listed}. Leave the "
+            "flag out to keep the run's task, or pass --override-config to train on with the "
+            "new one (recorded in config.json under overrides)"
+        )
+    config = residual_config(options)
+    expected = task_record(config)
+    for where, other in (
+        (source, None if record is None else {k: record[k] for k in ("residual", "signature")}),
+        (str(out / CONFIG_FILE), None if previous is None else task_record(previous["config"])),
+    ):
+        diffs = [] if other is None else differences(expected, other)
+        overridden = {c["field"] for c in overrides}
+        diffs = [
+            d
+            for d in diffs
+            if d[0] not in overridden and not (overrides and d[0].startswith("signature."))
+        ]
+        if diffs:
+            raise Refused(
+                f"cannot resume from {str(checkpoint)!r} into {str(out)!r}: "
+                + describe_differences(diffs, "the resumed task", where)
+            )
+    kept = None
+    if (out / MODEL_FILE).is_file():
+        try:
+            kept = read_record(out / MODEL_FILE)
+        except ValueError as error:
+            raise Refused(
+                f"cannot resume into {str(out)!r}: its kept model is unusable ({error}); move "
+                "it away to resume without it"
+            ) from None
+        if differences(expected, {k: kept[k] for k in ("residual", "signature")}):
+            if not overrides:
+                raise Refused(
+                    f"cannot resume into {str(out)!r}: its model.zip was trained for another "
+                    "task: "
+                    + describe_differences(
+                        differences(expected, {k: kept[k] for k in ("residual", "signature")}),
+                        "the resumed task",
+                        "model.zip",
+                    )
+                )
+            kept = None  # kept for the old task: the new one's validations start afresh
+    return {"previous": previous, "kept": kept, "overrides": overrides, "config": config}
+
+
+def _files_on_disk(out: Path, config) -> dict[str, Any]:
+    """``files`` of config.json from the records of the model files in ``out`` (their truth,
+    also after a kill between writing a file and writing config.json)."""
+    from agents.residual.modelfile import file_entry, read_record, task_record
+
+    files = {}
+    for name in ("model.zip", "checkpoint.zip", "final.zip"):
+        try:
+            record = read_record(out / name) if (out / name).is_file() else None
+        except ValueError:
+            record = None
+        if record is not None and record["residual"] == task_record(config)["residual"]:
+            files[name] = file_entry(record)
+    return files
+
+
 def run(options: dict[str, Any], command: str) -> int:
     """One training run of ``options`` (train.py's parsed flags); returns the exit status.
 
     Writes the model folder ``options["out"]`` (``model.zip``, ``checkpoint.zip``,
-    ``final.zip``, ``config.json``, every file atomically) and TensorBoard logs under
+    ``final.zip``, ``config.json``, every file atomically, every model file through
+    :func:`agents.residual.modelfile.save_model` and recorded in ``config.json`` by
+    :class:`agents.residual.folder.RunFolder`) and TensorBoard logs under
     ``options["logdir"]``. ``command`` is recorded in ``config.json``.
+
+    A resume (``options["resume"]``) reads and checks everything first (the checkpoint's
+    record, the folder's config.json and model.zip, then SB3's full load of the checkpoint,
+    which trusts the file) and writes nothing when any of it is refused (status 2). An
+    exception in training records ``status: failed`` and is raised again.
     """
     import gymnasium
     import stable_baselines3
@@ -102,20 +246,34 @@ def run(options: dict[str, Any], command: str) -> int:
     from stable_baselines3.common.callbacks import CallbackList
     from stable_baselines3.common.vec_env import VecMonitor
 
-    from agents.residual import CONFIG_FILE, ResidualVecEnv, load_config, save_config
+    from agents.residual import MODEL_FILE, ResidualVecEnv
+    from agents.residual.folder import KILLED, RUNNING, RunFolder, process_record
+    from agents.residual.modelfile import (
+        FORMAT,
+        describe,
+        fingerprint,
+        policy_spec,
+        task_record,
+        temporary_files,
+    )
     from agents.residual.training import (
         AtomicCheckpoint,
         ControlEvalCallback,
         CriticWarmup,
         FamilySelection,
         SaveBestAtomic,
-        save_atomic,
     )
     from agents.residual.validation import FamilyValidator
 
     torch.set_num_threads(1)
     out = Path(options["out"])
-    out.mkdir(parents=True, exist_ok=True)
+    plan: dict[str, Any] = {"previous": None, "kept": None, "overrides": []}
+    try:
+        if options["resume"]:
+            plan = _resume_plan(options, out)
+    except Refused as error:
+        print(f"error: {error}", file=sys.stderr)
+        return 2
     config = residual_config(options)
     env = VecMonitor(ResidualVecEnv(config, options["n_envs"], seed=options["seed"]))
     eval_env = VecMonitor(
@@ -123,33 +281,9 @@ def run(options: dict[str, Any], command: str) -> int:
             config, options["validation_episodes"], seed=VALIDATION_SEED, fixed_seeds=True
         )
     )
-    stamp = time.strftime("%Y%m%d-%H%M%S")
-    run_name = f"{options['algo']}-{options['base']}-seed{options['seed']}-{stamp}"
-    meta = {
-        "algo": options["algo"].upper(),
-        "options": {k: v for k, v in options.items() if k != "resume"},
-        "run_name": run_name,
-        "versions": {
-            "python": platform.python_version(),
-            "numpy": np.__version__,
-            "torch": torch.__version__,
-            "gymnasium": gymnasium.__version__,
-            "stable_baselines3": stable_baselines3.__version__,
-        },
-        "command": command,
-    }
-    previous_best = None
-    if options["resume"] and (out / CONFIG_FILE).is_file():  # the run being resumed
-        try:
-            previous_best = load_config(out).get("selected")  # its kept model
-        except ValueError as error:
-            print(f"error: cannot resume into {str(out)!r}: {error}", file=sys.stderr)
-            return 2
-    save_config(out, config, {**meta, "status": "training"})
-
     if options["resume"]:
         algo = PPO if options["algo"] == "ppo" else SAC
-        try:
+        try:  # SB3's full load: it unpickles the file's data (resuming trusts the file)
             model = algo.load(
                 options["resume"], env=env, device="cpu", tensorboard_log=options["logdir"]
             )
@@ -159,32 +293,121 @@ def run(options: dict[str, Any], command: str) -> int:
         print(f"resuming from {options['resume']} at {model.num_timesteps:,} decisions")
     else:
         model = build_model(options, env, options["logdir"])
+
+    # Nothing was written up to here; from here on every write is atomic.
+    previous = plan["previous"] or {}
+    stamp = time.strftime("%Y%m%d-%H%M%S")
+    run_name = (
+        previous.get("run_name")
+        or f"{options['algo']}-{options['base']}-seed{options['seed']}-{stamp}"
+    )
+    sessions = [dict(s) for s in previous.get("sessions", [])]
+    if previous and not sessions:  # a folder of format 1: its one session so far
+        sessions = [
+            {
+                "command": previous.get("command"),
+                "status": previous.get("status"),
+                "num_timesteps": previous.get("num_timesteps"),
+            }
+        ]
+    if sessions and sessions[-1].get("status") == RUNNING:
+        sessions[-1]["status"] = KILLED
+        print(f"note: the previous session in {out} was {KILLED}")
+    removed = temporary_files(out)
+    for path in removed:
+        path.unlink(missing_ok=True)
+    if removed:
+        print(
+            f"removed {len(removed)} temporary file(s) a killed run left: "
+            + ", ".join(p.name for p in removed)
+        )
+    sessions.append(
+        {
+            "command": command,
+            "started_utc": time.strftime("%Y-%m-%dT%H:%M:%SZ", time.gmtime()),
+            "status": RUNNING,
+            "num_timesteps_start": int(model.num_timesteps),
+        }
+    )
+    overrides = [
+        *previous.get("overrides", []),
+        *(
+            {**o, "at_decisions": int(model.num_timesteps), "command": command}
+            for o in plan["overrides"]
+        ),
+    ]
+    kept = plan["kept"]
+    folder = RunFolder(
+        out,
+        config,
+        {
+            "format": FORMAT,
+            "algo": options["algo"].upper(),
+            "options": {
+                k: v for k, v in options.items() if k not in ("resume", "given", "override_config")
+            },
+            "run_name": run_name,
+            "versions": {
+                "python": platform.python_version(),
+                "numpy": np.__version__,
+                "torch": torch.__version__,
+                "gymnasium": gymnasium.__version__,
+                "stable_baselines3": stable_baselines3.__version__,
+            },
+            "command": command,
+            "status": RUNNING,
+            "process": process_record(),
+            "task_sha256": fingerprint(task_record(config)),
+            "policy": policy_spec(model),
+            "files": _files_on_disk(out, config) if options["resume"] else {},
+            "model": None if kept is None else describe(kept),
+            "selected": None if kept is None else kept.get("selected"),
+            "overrides": overrides,
+            "sessions": sessions,
+        },
+    )
+    if kept is None:
+        folder.data["files"].pop(MODEL_FILE, None)
+    out.mkdir(parents=True, exist_ok=True)
+    folder.write()
     remaining = max(0, int(options["timesteps"]) - int(model.num_timesteps))
 
     per_env = lambda steps: max(1, int(steps) // options["n_envs"])  # noqa: E731
     selection = None
     if options["selection"] == "families":
+        previous_best = kept["selected"] if kept and kept["role"] == "selected" else None
         selection = FamilySelection(
-            FamilyValidator(config), out / "model.zip", previous_best, out / "evaluated"
+            FamilyValidator(config),
+            out / MODEL_FILE,
+            previous_best,
+            out / "evaluated",
+            save=folder.save,
         )
     eval_callback = ControlEvalCallback(
         eval_env,
         n_eval_episodes=options["validation_episodes"],
         eval_freq=per_env(options["eval_freq"]),
-        callback_on_new_best=SaveBestAtomic(out / "model.zip") if selection is None else None,
+        callback_on_new_best=(
+            SaveBestAtomic(out / MODEL_FILE, folder.save) if selection is None else None
+        ),
         callback_after_eval=selection,
         deterministic=True,
         verbose=0,
     )
+    if selection is None and kept and kept["role"] == "best-reward":
+        eval_callback.best_mean_reward = float(kept["selected"]["mean_reward"])
     callbacks = CallbackList(
         [
             CriticWarmup(options["critic_warmup"]),
             eval_callback,
-            AtomicCheckpoint(out / "checkpoint.zip", per_env(options["checkpoint_freq"])),
+            AtomicCheckpoint(
+                out / "checkpoint.zip", per_env(options["checkpoint_freq"]), folder.save
+            ),
         ]
     )
     start = time.perf_counter()
     status = "finished"
+    previous_handler = _interrupt_on_sigterm()
     try:
         model.learn(
             total_timesteps=remaining,
@@ -198,30 +421,54 @@ def run(options: dict[str, Any], command: str) -> int:
         print(
             f"\ninterrupted at {model.num_timesteps:,} decisions; saving {out / 'checkpoint.zip'}"
         )
+    except Exception as error:
+        folder.finish(
+            "failed",
+            num_timesteps=int(model.num_timesteps),
+            error=f"{type(error).__name__}: {error}",
+        )
+        raise
+    finally:
+        _restore_sigterm(previous_handler)
     wall = time.perf_counter() - start
-    save_atomic(model, out / "checkpoint.zip")
-    save_atomic(model, out / "final.zip")
-    if not (out / "model.zip").exists():
-        save_atomic(model, out / "model.zip")
-    save_config(
-        out,
-        config,
-        {
-            **meta,
-            "status": status,
-            "num_timesteps": int(model.num_timesteps),
-            "wall_time_s": round(wall, 1),
-            "best_validation_reward": float(eval_callback.best_mean_reward),
-            "selected": None if selection is None else selection.best,
-        },
+    folder.save(model, out / "checkpoint.zip", "checkpoint")
+    folder.save(model, out / "final.zip", "final")
+    if folder.role(MODEL_FILE) not in ("selected", "best-reward"):  # nothing validated yet
+        folder.save(model, out / MODEL_FILE, "last")
+    best_reward = float(eval_callback.best_mean_reward)
+    folder.finish(
+        status,
+        num_timesteps=int(model.num_timesteps),
+        wall_time_s=round(wall, 1),
+        best_validation_reward=best_reward if np.isfinite(best_reward) else None,
     )
     print(
         f"{status}: {model.num_timesteps:,} decisions in {wall / 60:.1f} min; "
-        f"best model {out / 'model.zip'}; TensorBoard: tensorboard --logdir {options['logdir']}"
+        f"{out / MODEL_FILE}: {folder.data['model']}; "
+        f"TensorBoard: tensorboard --logdir {options['logdir']}"
     )
     if status == "interrupted":
-        print(
-            f"continue with: python train.py --resume {out / 'checkpoint.zip'} "
-            f"--out {out} --base {options['base']} --algo {options['algo']}"
-        )
+        print(f"continue with: python train.py --resume {out / 'checkpoint.zip'} --out {out}")
     return 0
+
+
+def _interrupt_on_sigterm():
+    """SIGTERM ends training as Ctrl-C does (status ``interrupted``, a checkpoint saved)."""
+    import signal
+    import threading
+
+    if threading.current_thread() is not threading.main_thread():
+        return None
+
+    def handler(signum, frame):
+        raise KeyboardInterrupt
+
+    return signal.signal(signal.SIGTERM, handler)
+
+
+def _restore_sigterm(previous) -> None:
+    import signal
+    import threading
+
+    if previous is not None and threading.current_thread() is threading.main_thread():
+        signal.signal(signal.SIGTERM, previous)

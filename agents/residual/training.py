@@ -3,6 +3,7 @@ critic warm-up (docs/residual.md)."""
 
 from __future__ import annotations
 
+from collections.abc import Callable
 from pathlib import Path
 from typing import Any
 
@@ -10,40 +11,56 @@ import numpy as np
 from stable_baselines3.common.callbacks import BaseCallback, EvalCallback
 
 from agents.classical import CONTROLLER_NAMES
+from agents.residual.config import ResidualConfig
+from agents.residual.modelfile import save_model
 from agents.residual.policy import model_actor
 from agents.residual.validation import FamilyScores, FamilyValidator, selection_score
-from dvsa_gym.files import atomic_write
+
+Save = Callable[..., Any]
+"""``save(model, path, role, selected=None)``: :meth:`agents.residual.folder.RunFolder.save`,
+or :func:`saver` of a config; every model file goes through
+:func:`agents.residual.modelfile.save_model` (atomic, with its record)."""
 
 
-def save_atomic(model, path: str | Path) -> None:
-    """``model.save()`` to a temporary file beside ``path``, then ``os.replace``: a reader (or an
-    interrupted run) never sees a half-written zip."""
-    atomic_write(path, model.save)
+def saver(config: ResidualConfig) -> Save:
+    """A ``save`` for callbacks used outside a run folder: the model file alone."""
+
+    def save(model, path, role, selected=None):
+        return save_model(model, path, config, role, selected=selected)
+
+    return save
 
 
 class SaveBestAtomic(BaseCallback):
-    """``callback_on_new_best`` of :class:`EvalCallback`: keep the best model, atomically."""
+    """``callback_on_new_best`` of :class:`EvalCallback`: keep the best model, atomically, with
+    its mean validation reward (role ``best-reward``)."""
 
-    def __init__(self, path: str | Path) -> None:
+    def __init__(self, path: str | Path, save: Save) -> None:
         super().__init__()
         self.path = Path(path)
+        self.save = save
 
     def _on_step(self) -> bool:
-        save_atomic(self.model, self.path)
+        reward = float(getattr(self.parent, "best_mean_reward", float("nan")))
+        selected = {"decisions": int(self.model.num_timesteps), "mean_reward": reward}
+        self.save(self.model, self.path, "best-reward", selected)
         return True
 
 
 class AtomicCheckpoint(BaseCallback):
     """Save a resumable checkpoint every ``save_freq`` calls (one call = one step of all envs)."""
 
-    def __init__(self, path: str | Path, save_freq: int) -> None:
+    def __init__(self, path: str | Path, save_freq: int, save: Save) -> None:
         super().__init__()
+        if save_freq < 1:
+            raise ValueError(f"save_freq must be >= 1 step of all envs, got {save_freq}")
         self.path = Path(path)
         self.save_freq = save_freq
+        self.save = save
 
     def _on_step(self) -> bool:
         if self.n_calls % self.save_freq == 0:
-            save_atomic(self.model, self.path)
+            self.save(self.model, self.path, "checkpoint")
         return True
 
 
@@ -139,6 +156,7 @@ class FamilySelection(BaseCallback):
             unless a later one does better).
         keep_dir: if given, every validated model is also saved there as
             ``<decisions>.zip`` (for studies of the learning run).
+        save: how a model is written (default :func:`saver` of the validator's config).
     """
 
     def __init__(
@@ -147,8 +165,10 @@ class FamilySelection(BaseCallback):
         path: str | Path,
         best: dict[str, Any] | None = None,
         keep_dir: str | Path | None = None,
+        save: Save | None = None,
     ) -> None:
         super().__init__()
+        self.save = saver(validator.config) if save is None else save
         self.validator = validator
         self.path = Path(path)
         self.keep_dir = None if keep_dir is None else Path(keep_dir)
@@ -171,9 +191,10 @@ class FamilySelection(BaseCallback):
         self.logger.record("validation/limit_violations", scores.terminated)
         if self.keep_dir is not None:
             self.keep_dir.mkdir(parents=True, exist_ok=True)
-            save_atomic(self.model, self.keep_dir / f"{self.num_timesteps}.zip")
+            record = {"decisions": int(self.num_timesteps), "ratios": ratios}
+            self.save(self.model, self.keep_dir / f"{self.num_timesteps}.zip", "evaluated", record)
         if ratios["worst"] < self.best_ratio:
             self.best_ratio = ratios["worst"]
             self.best = {"decisions": int(self.num_timesteps), "ratios": ratios}
-            save_atomic(self.model, self.path)
+            self.save(self.model, self.path, "selected", self.best)
         return True
