@@ -1,0 +1,348 @@
+"""Specification of model files and training runs (issue 12): a model folder binds its config
+to its weights, a resume checks everything before it writes anything, a killed run leaves a
+loadable folder, loading for evaluation runs nothing from the file, CLI values are checked.
+
+Each test reproduces one finding of issue 12 (numbers in the test's docstring)."""
+
+from __future__ import annotations
+
+import base64
+import importlib.util
+import json
+import os
+import shutil
+import signal
+import subprocess
+import sys
+import time
+import zipfile
+from pathlib import Path
+
+import numpy as np
+import pytest
+from test_residual import TINY
+
+import train
+from agents.residual import load_policy
+from agents.residual.modelfile import RECORD_ENTRY, read_record, temporary_files
+
+ROOT = Path(__file__).resolve().parents[1]
+SHIPPED = ROOT / "models" / "residual"
+SHIPPED_PURE_RL = ROOT / "models" / "pure-rl"
+_spec = importlib.util.spec_from_file_location("evaluate", ROOT / "evaluate.py")
+evaluate = importlib.util.module_from_spec(_spec)
+sys.modules.setdefault("evaluate", evaluate)
+_spec.loader.exec_module(evaluate)
+
+
+def _tiny_run(out: Path, logs: Path, *extra: str) -> list[str]:
+    args = [*TINY, "--base", "none", "--out", str(out), "--logdir", str(logs), *extra]
+    assert train.main(args) == 0
+    return args
+
+
+def _snapshot(folder: Path) -> dict[str, bytes]:
+    return {str(p.relative_to(folder)): p.read_bytes() for p in folder.rglob("*") if p.is_file()}
+
+
+def _short_scenario(tmp_path: Path) -> Path:
+    from dvsa_gym.scenarios import ReferenceSegment, Scenario
+
+    scenario = Scenario("short step", 0.02, (ReferenceSegment.step(0.0, 1.0),), initial_level=1)
+    path = tmp_path / "short.json"
+    path.write_text(json.dumps(scenario.to_dict()))
+    return path
+
+
+# ------------------------------------------------------------------ finding 1
+def test_a_failed_resume_writes_nothing_and_keeps_the_selection_record(tmp_path, monkeypatch):
+    """Finding 1: a resume from a truncated checkpoint, a missing file or into a folder with a
+    corrupt config.json is refused (status 2) and leaves every file as it was."""
+    out = tmp_path / "model"
+    args = _tiny_run(out, tmp_path / "runs")
+    config = json.loads((out / "config.json").read_text())
+    assert config["status"] == "finished" and config["selected"]["mean_reward"] < 0
+    truncated = tmp_path / "truncated.zip"
+    truncated.write_bytes((out / "checkpoint.zip").read_bytes()[:2000])
+    before = _snapshot(out)
+    assert train.main([*args, "--resume", str(truncated)]) == 2
+    assert _snapshot(out) == before  # config.json keeps status, num_timesteps and selected
+    with pytest.raises(SystemExit) as exit_:
+        train.parse_args([*args, "--resume", str(tmp_path / "missing.zip")])
+    assert exit_.value.code == 2
+    (out / "config.json").write_text("{not json")
+    before = _snapshot(out)
+    assert train.main([*args, "--resume", str(out / "checkpoint.zip")]) == 2
+    assert _snapshot(out) == before
+
+
+def test_an_exception_in_training_is_recorded_as_failed(tmp_path, monkeypatch):
+    """Finding 6: the status says what happened; an exception is ``failed`` with its error."""
+    import agents.residual.training as training
+
+    def explode(self):
+        if self.n_calls == 10:
+            raise RuntimeError("boom")
+        return True
+
+    monkeypatch.setattr(training.AtomicCheckpoint, "_on_step", explode)
+    out = tmp_path / "model"
+    with pytest.raises(RuntimeError, match="boom"):
+        train.main([*TINY, "--base", "none", "--out", str(out), "--logdir", str(tmp_path / "r")])
+    config = json.loads((out / "config.json").read_text())
+    assert config["status"] == "failed" and "boom" in config["error"]
+    assert config["sessions"][-1]["status"] == "failed" and "process" not in config
+
+
+def test_kill_9_leaves_a_loadable_folder_that_resume_cleans_and_reports(tmp_path):
+    """Findings 1 and 6: kill -9 mid-run leaves the last complete saves, loadable; the next
+    evaluation says the run was interrupted; the resume removes the temporary files of
+    ``atomic_write``, records the killed session as interrupted, and does not call unvalidated
+    weights a kept model."""
+    out, logs = tmp_path / "model", tmp_path / "runs"
+    args = [*TINY, "--base", "none", "--out", str(out), "--logdir", str(logs)]
+    args[args.index("--timesteps") + 1] = "10000000"  # runs until it is killed
+    args[args.index("--eval-freq") + 1] = "100000000"  # never validates: model.zip is "last"
+    env = {**os.environ, "PYTHONPATH": str(ROOT)}
+    process = subprocess.Popen(
+        [sys.executable, str(ROOT / "train.py"), *args],
+        cwd=tmp_path,
+        env=env,
+        stdout=subprocess.DEVNULL,
+        stderr=subprocess.DEVNULL,
+    )
+    try:
+        for _ in range(1200):  # until the second checkpoint of the run is written
+            config_file = out / "config.json"
+            if (out / "checkpoint.zip").is_file() and config_file.is_file():
+                files = json.loads(config_file.read_text()).get("files", {})
+                if files.get("checkpoint.zip", {}).get("num_timesteps", 0) >= 256:
+                    break
+            assert process.poll() is None, "train.py ended before it was killed"
+            time.sleep(0.5)
+        else:
+            pytest.fail("no checkpoint was written")
+    finally:
+        process.send_signal(signal.SIGKILL)
+        process.wait()
+    stray = out / ".checkpoint.k9x2ab7q.zip"  # what a kill inside model.save leaves
+    stray.write_bytes(b"half a zip")
+    config = json.loads((out / "config.json").read_text())
+    assert config["status"] == "training"
+    assert temporary_files(out) == [stray]
+    checkpoint = read_record(out / "checkpoint.zip")  # the last complete save
+    assert checkpoint["role"] == "checkpoint" and checkpoint["num_timesteps"] >= 256
+
+    resume = [*args, "--resume", str(out / "checkpoint.zip")]
+    resume[resume.index("--timesteps") + 1] = str(checkpoint["num_timesteps"] + 128)
+    assert train.main(resume) == 0
+    assert not stray.exists() and temporary_files(out) == []
+    config = json.loads((out / "config.json").read_text())
+    assert config["status"] == "finished"
+    assert config["sessions"][0]["status"].startswith("interrupted (killed")
+    assert config["files"]["model.zip"]["role"] == "last" and "not validated" in config["model"]
+    policy = load_policy(out)
+    action, _ = policy.predict(np.zeros((2, 13)))
+    assert np.isfinite(action["motor"]).all() and policy.notes == ()
+
+
+def test_evaluate_reports_a_killed_run_as_interrupted(tmp_path):
+    """Finding 6: a folder left at ``training`` by a process that is gone loads, with a note."""
+    folder = tmp_path / "residual"
+    shutil.copytree(SHIPPED, folder)
+    config = json.loads((folder / "config.json").read_text())
+    config.update(status="training", process={"pid": 2**22 + 12345, "host": os.uname().nodename})
+    (folder / "config.json").write_text(json.dumps(config))
+    (note,) = load_policy(folder).notes
+    assert "interrupted (killed" in note
+
+
+# ------------------------------------------------------------------ finding 2
+def _edited_copy(tmp_path: Path, edit) -> Path:
+    folder = tmp_path / "residual"
+    shutil.copytree(SHIPPED, folder)
+    config = json.loads((folder / "config.json").read_text())
+    edit(config)
+    (folder / "config.json").write_text(json.dumps(config))
+    return folder
+
+
+def test_a_model_folder_binds_its_config_to_its_weights(tmp_path, capsys):
+    """Finding 2: an edited config.json, or other weights under it, are refused by load_policy
+    and evaluate.py with the differing field named."""
+
+    def to_pure_rl(config):
+        config["residual"]["base"] = config["signature"]["base"] = "none"
+
+    folder = _edited_copy(tmp_path / "a", to_pure_rl)
+    with pytest.raises(ValueError, match=r"residual\.base is 'none' in the config, 'drc-i'"):
+        load_policy(folder)
+    code = evaluate.main(["--policy", str(folder), "--scenario", str(_short_scenario(tmp_path))])
+    assert code == 2 and "residual.base" in capsys.readouterr().err
+
+    def only_base(config):
+        config["residual"]["base"] = "none"
+
+    with pytest.raises(ValueError, match=r"signature\.base"):
+        load_policy(_edited_copy(tmp_path / "b", only_base))
+
+    swapped = _edited_copy(tmp_path / "c", lambda config: None)
+    shutil.copyfile(SHIPPED_PURE_RL / "model.zip", swapped / "model.zip")  # pure-RL weights
+    with pytest.raises(ValueError, match=r"residual\.base is 'drc-i' in the config, 'none'"):
+        load_policy(swapped)
+
+    same_task = _edited_copy(tmp_path / "d", lambda config: None)
+    with zipfile.ZipFile(SHIPPED / "model.zip") as source:
+        record = json.loads(source.read(RECORD_ENTRY))
+        with zipfile.ZipFile(same_task / "model.zip", "w") as target:
+            for info in source.infolist():
+                data = source.read(info.filename)
+                if info.filename == "policy.pth":
+                    data = data[:-8] + bytes(8)  # other weights under the same record
+                target.writestr(info, data)
+    assert record["weights_sha256"]
+    with pytest.raises(ValueError, match="weights_sha256"):
+        load_policy(same_task)
+
+
+def test_resume_with_another_task_is_refused_unless_overridden(tmp_path):
+    """Finding 2: ``--resume`` with a task flag that differs from the checkpoint's is refused
+    (nothing written) unless --override-config, which is recorded."""
+    out = tmp_path / "model"
+    args = _tiny_run(out, tmp_path / "runs")
+    resume = [*args, "--resume", str(out / "checkpoint.zip"), "--timesteps", "384"]
+    gs = [*resume, "--base", "gs"]
+    before = _snapshot(out)
+    assert train.main(gs) == 2
+    assert _snapshot(out) == before
+    assert train.main([*gs, "--override-config"]) == 0
+    config = json.loads((out / "config.json").read_text())
+    assert config["residual"]["base"] == "gs"
+    (override,) = config["overrides"]
+    assert (override["field"], override["from"], override["to"]) == ("residual.base", "none", "gs")
+    assert read_record(out / "model.zip")["residual"]["base"] == "gs"
+    assert load_policy(out).config.base == "gs"
+
+
+# ------------------------------------------------------------------ finding 7
+class _Payload:
+    """Unpickling it writes a marker file: the code a downloaded model could run."""
+
+    def __init__(self, marker: Path) -> None:
+        self.marker = marker
+
+    def __reduce__(self):
+        return (Path.write_text, (self.marker, "ran"))
+
+
+def test_evaluating_a_model_runs_nothing_from_its_pickled_data(tmp_path):
+    """Finding 7: a pickled payload planted in a model zip's ``data`` is not run by
+    evaluate.py, which still scores the model (SB3's full loader, used by --resume only, would
+    run it: the payload is real)."""
+    import cloudpickle
+    from stable_baselines3 import PPO
+
+    marker = tmp_path / "marker.txt"
+    folder = tmp_path / "residual"
+    shutil.copytree(SHIPPED, folder)
+    model = folder / "model.zip"
+    planted = tmp_path / "planted.zip"
+    with zipfile.ZipFile(model) as source, zipfile.ZipFile(planted, "w") as target:
+        for info in source.infolist():
+            data = source.read(info.filename)
+            if info.filename == "data":
+                fields = json.loads(data)
+                serialized = base64.b64encode(cloudpickle.dumps(_Payload(marker))).decode()
+                fields["policy_class"] = {":type:": "x", ":serialized:": serialized}
+                data = json.dumps(fields).encode()
+            target.writestr(info, data)
+    shutil.move(planted, model)
+    try:  # SB3's full loader (what --resume uses) runs the payload
+        PPO.load(model, device="cpu")
+    except Exception:
+        pass
+    assert marker.read_text() == "ran"
+    marker.unlink()
+
+    scenario = _short_scenario(tmp_path)
+    out = tmp_path / "eval"
+    code = evaluate.main(
+        ["--policy", str(folder), "--scenario", str(scenario), "--out", str(out), "--no-plots"]
+    )
+    assert code == 0 and not marker.exists()
+    (record,) = json.loads((out / "records.json").read_text())
+    assert record["policy"] == "residual" and np.isfinite(record["metrics"]["iae_nms"])
+
+
+@pytest.mark.parametrize("folder", [SHIPPED, SHIPPED_PURE_RL], ids=["residual", "pure-rl"])
+def test_the_rebuilt_shipped_policy_acts_as_sb3s_loaded_model(folder):
+    """Finding 7: the policy rebuilt from JSON with tensors only gives SB3's actions exactly
+    (SB3's full load of our own shipped file is the reference)."""
+    import torch
+    from stable_baselines3 import PPO
+
+    reference = PPO.load(folder / "model.zip", device="cpu")
+    policy = load_policy(folder)
+    for name, tensor in reference.policy.state_dict().items():
+        torch.testing.assert_close(policy.model.policy.state_dict()[name], tensor, rtol=0, atol=0)
+    obs = np.random.default_rng(1).normal(0, 2, (256, 25)).astype(np.float32)
+    expected, _ = reference.predict(obs, deterministic=True)
+    np.testing.assert_array_equal(policy._actors[True](obs), expected.reshape(-1))
+    config = json.loads((folder / "config.json").read_text())
+    assert (
+        config["files"]["model.zip"]["sha256"]
+        == read_record(folder / "model.zip")["weights_sha256"]
+    )
+
+
+def test_a_model_without_a_record_is_refused_with_the_way_to_bind_it(tmp_path):
+    """Finding 7: a format-1 zip (no record) is not loaded by guessing from its pickles."""
+    folder = tmp_path / "old"
+    shutil.copytree(SHIPPED, folder)
+    with zipfile.ZipFile(SHIPPED / "model.zip") as source:
+        with zipfile.ZipFile(folder / "model.zip", "w") as target:
+            for info in source.infolist():
+                if info.filename != RECORD_ENTRY:
+                    target.writestr(info, source.read(info.filename))
+    with pytest.raises(ValueError, match="rebind"):
+        load_policy(folder)
+
+
+# ------------------------------------------------------------------ finding 5 (CLI values)
+@pytest.mark.parametrize(
+    ("argv", "message"),
+    [
+        (["--random-duration", "-1"], "--random-duration: must be > 0"),
+        (["--checkpoint-freq", "0"], "--checkpoint-freq: must be >= 1"),
+        (["--checkpoint-freq", "-1"], "--checkpoint-freq: must be >= 1"),
+        (["--timesteps", "2.5"], "--timesteps: must be an integer"),
+        (["--resume", "/nonexistent.zip"], "--resume /nonexistent.zip: no such file"),
+        (["--override-config"], "--override-config needs --resume"),
+    ],
+)
+def test_train_cli_values_are_checked_by_argparse(argv, message, capsys):
+    with pytest.raises(SystemExit) as exit_:
+        train.parse_args(argv)
+    err = capsys.readouterr().err
+    assert exit_.value.code == 2 and message in err and ".zip.zip" not in err
+
+
+def test_train_config_file_values_are_checked(tmp_path, capsys):
+    path = tmp_path / "options.json"
+    path.write_text(json.dumps({"checkpoint_freq": 0}))
+    with pytest.raises(SystemExit) as exit_:
+        train.parse_args(["--config", str(path)])
+    assert exit_.value.code == 2 and "--checkpoint-freq" in capsys.readouterr().err
+
+
+@pytest.mark.parametrize(
+    ("argv", "message"),
+    [
+        (["--seeds", "-1"], "--seeds: must be >= 0"),
+        (["--episodes", "0"], "--episodes: must be >= 1"),
+    ],
+)
+def test_evaluate_cli_values_are_checked_by_argparse(argv, message, capsys):
+    with pytest.raises(SystemExit) as exit_:
+        evaluate.parse_args(argv)
+    assert exit_.value.code == 2 and message in capsys.readouterr().err
