@@ -21,6 +21,8 @@ Modules: :mod:`~agents.residual.config` (:class:`ResidualConfig`, ``config.json`
 :mod:`~agents.residual.features` (Eq. RL2), :mod:`~agents.residual.shaping` (Eqs. RL1, RL4),
 :mod:`~agents.residual.engine`, :mod:`~agents.residual.env` (Gymnasium),
 :mod:`~agents.residual.vec_env` (SB3), :mod:`~agents.residual.policy` (loading a model),
+:mod:`~agents.residual.modelfile` (model zips bound to their task), :mod:`~agents.residual.folder`
+(a run's ``config.json``),
 :mod:`~agents.residual.training` (SB3 callbacks) and :mod:`~agents.residual.validation` (model
 selection, Eq. RL5).
 

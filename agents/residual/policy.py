@@ -179,7 +179,7 @@ def load_policy(
         "run_name": data.get("run_name"),
     }
     diffs = differences(expected, {key: record.get(key) for key in expected})
-    entry = data.get("files", {}).get(model_file.name) if model_file.parent else None
+    entry = data.get("files", {}).get(model_file.name)
     if entry is None and data.get("status") != RUNNING:
         diffs.append((f"files.{model_file.name}", "<missing>", record["weights_sha256"]))
     elif entry is not None and entry.get("sha256") != record["weights_sha256"]:
