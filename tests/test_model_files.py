@@ -62,6 +62,8 @@ def test_a_failed_resume_writes_nothing_and_keeps_the_selection_record(tmp_path,
     args = _tiny_run(out, tmp_path / "runs")
     config = json.loads((out / "config.json").read_text())
     assert config["status"] == "finished" and config["selected"]["mean_reward"] < 0
+    for name in ("model.zip", "checkpoint.zip", "final.zip"):  # each one bound, each recorded
+        assert config["files"][name]["sha256"] == read_record(out / name)["weights_sha256"]
     truncated = tmp_path / "truncated.zip"
     truncated.write_bytes((out / "checkpoint.zip").read_bytes()[:2000])
     before = _snapshot(out)
