@@ -131,7 +131,8 @@ def test_kill_9_leaves_a_loadable_folder_that_resume_cleans_and_reports(tmp_path
     stray.write_bytes(b"half a zip")
     config = json.loads((out / "config.json").read_text())
     assert config["status"] == "training"
-    assert temporary_files(out) == [stray]
+    # the kill itself may have left a real temporary file too (if it fell inside a save)
+    assert stray in temporary_files(out)
     checkpoint = read_record(out / "checkpoint.zip")  # the last complete save
     assert checkpoint["role"] == "checkpoint" and checkpoint["num_timesteps"] >= 256
 
