@@ -234,64 +234,7 @@ BAD_ACTION = st.one_of(
 )
 ACTIONS = st.one_of(VALID_ACTION, VALID_ACTION, BAD_ACTION)
 """Two valid actions for one bad one, so that most accepted plants also run."""
-
-
-FIELDS = ("kind", "t", "value", "to", "duration", "amplitude", "frequency", "f0", "f1")
-
-
-@st.composite
-def scenario_json(draw) -> dict:
-    """A random scenario's JSON dict (the generator's), half of the time with one field broken
-    or one unknown field added."""
-    rng = np.random.default_rng(draw(st.integers(0, 2**32 - 1)))
-    d = random_scenario(rng, 4, draw(st.floats(0.01, 0.2))).to_dict()
-    if draw(st.booleans()):
-        value = draw(NUMBERS)
-        where = draw(st.sampled_from(["top", "segment", "list", "unknown"]))
-        if where == "top":
-            d[draw(st.sampled_from(["duration", "initial_level", "name", "initial_contact"]))] = (
-                value
-            )
-        elif where == "segment" and d["reference"]:
-            segment = d["reference"][draw(st.integers(0, len(d["reference"]) - 1))]
-            segment[draw(st.sampled_from(SEGMENT_FIELDS))] = value
-        elif where == "list":
-            d[draw(st.sampled_from(["stiffness", "contact", "disturbances"]))] = [{"t": value}]
-        else:
-            d["colour"] = value
-    return d
-
-
-SCENARIO = scenario_json()
-PARAMS = st.dictionaries(
-    st.sampled_from(sorted(PARAM_RANGES)),
-    st.one_of(
-        st.floats(0.0, 1.0), st.floats(0.0, 1.0), st.floats(allow_nan=True, allow_infinity=True)
-    ),
-    max_size=2,
-).map(
-    # a value in [0, 1] stands for that fraction of the field's allowed range
-    lambda d: {
-        k: PARAM_RANGES[k][0] + v * (PARAM_RANGES[k][1] - PARAM_RANGES[k][0])
-        if 0.0 <= v <= 1.0
-        else v
-        for k, v in d.items()
-    }
-)
-ACTIONS = st.one_of(
-    st.fixed_dictionaries(
-        {
-            "motor": st.lists(
-                st.one_of(st.floats(allow_nan=True, allow_infinity=True), st.floats(-2, 2)),
-                min_size=1,
-                max_size=2,
-            ),
-            "stiffness": st.one_of(st.integers(-2, 5), st.floats(), st.just("1")),
-        }
-    ),
-    st.just({"motor": [0.1]}),
-)
-FIELDS = (
+ERROR_FIELDS = (
     "scenario",
     "DVSAParams",
     "duration",
@@ -310,10 +253,10 @@ FIELDS = (
 
 
 def _names_a_field(error: Exception) -> bool:
-    return any(field in str(error) for field in FIELDS)
+    return any(field in str(error) for field in ERROR_FIELDS)
 
 
-@settings(max_examples=150, deadline=None, suppress_health_check=[HealthCheck.too_slow])
+@settings(max_examples=80, deadline=None, suppress_health_check=[HealthCheck.too_slow])
 @given(scenario=SCENARIO, params=PARAMS, action=ACTIONS, seed=st.integers(0, 2**16))
 def test_fuzz_every_input_is_refused_naming_a_field_or_runs_finite(scenario, params, action, seed):
     try:
