@@ -596,27 +596,32 @@ EPISODE_KEYS = (
 
 LIMIT_CYCLE_THRESHOLD = 0.1
 """a_lc [Nm] above which ``limit_cycle`` is flagged (Eq. E12): 10 % of the paper's 1 Nm step,
-about three times the noise-driven error oscillation of the classical controllers on the
-nominal realistic plant (at most 0.045 Nm, ``gs`` at level 3)."""
+about twice the noise-driven error oscillation of the classical controllers on the nominal
+realistic plant (at most 0.05 Nm for ``gs``, ``drc-i``, ``arc`` in the benchmark)."""
 LIMIT_CYCLE_MIN_SEGMENT = 0.05
 """Shortest constant-reference segment [s] that Eq. (E12) looks at (its second half, 25 ms,
 holds at least one period of the slowest loop oscillation of interest, 48 Hz)."""
 
 
 def limit_cycle_amplitude(t: np.ndarray, error: np.ndarray, segments: Sequence[dict]) -> float:
-    """Eq. (E12): the largest sqrt(2) x standard deviation of the error over the second half
-    of a step or hold segment of at least LIMIT_CYCLE_MIN_SEGMENT [Nm]; 0 without one."""
+    """Eq. (E12): the largest sqrt(2) x RMS of the error about its least-squares line over the
+    second half of a step or hold segment of at least LIMIT_CYCLE_MIN_SEGMENT [Nm]; 0 without
+    one. The line removes an offset and a slow drift (a slow convergence is not a cycle)."""
     amplitude = 0.0
     for s in segments:
         lo, hi = s["start"], s["stop"]
         if (
             s["kind"] not in CONSTANT_KINDS
-            or hi - lo < 2
+            or hi - lo < 4
             or t[hi - 1] - t[lo] < LIMIT_CYCLE_MIN_SEGMENT
         ):
             continue
-        window = error[(lo + hi) // 2 : hi]
-        amplitude = max(amplitude, math.sqrt(2.0) * float(np.std(window)))
+        mid = (lo + hi) // 2
+        x = t[mid:hi] - t[mid]
+        e = error[mid:hi]
+        slope, offset = np.polyfit(x, e, 1)
+        residual = e - (offset + slope * x)
+        amplitude = max(amplitude, math.sqrt(2.0) * float(np.sqrt(np.mean(residual**2))))
     return amplitude
 
 

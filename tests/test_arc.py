@@ -231,7 +231,7 @@ def test_no_supervisor_starts_a_switch_while_the_joint_oscillates(name):
 
 
 # ---------------------------------------------------------------- limit-cycle metric (E12)
-def test_limit_cycle_metric_flags_a_sustained_oscillation_and_passes_a_clean_step():
+def test_limit_cycle_metric_flags_a_sustained_oscillation_and_passes_a_clean_step_or_a_drift():
     from agents.evaluation import LIMIT_CYCLE_THRESHOLD, limit_cycle_amplitude
 
     t = np.arange(10001) * DT
@@ -241,5 +241,7 @@ def test_limit_cycle_metric_flags_a_sustained_oscillation_and_passes_a_clean_ste
     cycling = settled + 0.3 * np.sin(2 * np.pi * 1700 * t)  # the 1.7 kHz limit cycle
     assert limit_cycle_amplitude(t, settled, segments) < LIMIT_CYCLE_THRESHOLD
     assert limit_cycle_amplitude(t, cycling, segments) == pytest.approx(0.3, rel=0.05)
+    drifting = settled + 0.3 * t  # a slow convergence, 0.15 Nm over the window
+    assert limit_cycle_amplitude(t, drifting, segments) < LIMIT_CYCLE_THRESHOLD
     ramp = [{"start": 0, "stop": t.size, "kind": "ramp"}]
     assert limit_cycle_amplitude(t, cycling, ramp) == 0.0  # only constant references count
