@@ -86,7 +86,7 @@ class ARCSettings:
     stability_limit: float = 0.4
     """kappa_max [-] of Eq. (C15): (k_2 + k_s,max) T / theta_0,min. The sampled e_2 loop with one
     period of delay, e_2[k+1] = e_2[k] - kappa e_2[k-1], has damping ratio 0.57 at kappa = 0.4
-    and is unstable at kappa = 1 (docs/controllers.md, "ARC: sampling")."""
+    and is unstable at kappa = 1 (docs/controllers.md, ARC, "Sampling (C15)")."""
     robust_share: float = 0.5
     """k_s,max / (k_2 + k_s,max) [-] when k_2 must be reduced to satisfy Eq. (C15)."""
     adaptation_pole: float = 300.0
@@ -112,7 +112,7 @@ class ARCSettings:
     periods ahead, z_1 + n_p T z_2. 1 = the instant the command acts: the hardware applies each
     command one period late (docs/model.md), and the delayed cancellation of a stiff spring
     leaves theta_1 K (z_1(t) - z_1(t - T)), which drives the 1.7 kHz limit cycle on plants with
-    a light motor (docs/controllers.md, "ARC: sampling")."""
+    a light motor (docs/controllers.md, ARC, "Sampling (C15)")."""
     initial_friction: float = 0.0
     """F_c^(0) [Nm]: the nominal model has no friction."""
 
