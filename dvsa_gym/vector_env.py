@@ -32,6 +32,9 @@ class DVSATorqueVectorEnv(VectorEnv):
         autoreset_mode: ``AutoresetMode.NEXT_STEP`` (Gymnasium's default: the step after an
             episode ends resets that env) or ``AutoresetMode.SAME_STEP`` (the env resets in the
             step that ends it; the last observation is in ``info["final_obs"]``).
+        max_episode_steps: truncate an episode after this many steps, as Gymnasium's
+            ``TimeLimit`` does for the single env (``gymnasium.make_vec`` passes the
+            registration's value); None: only the scenario's end truncates.
         other arguments: as :class:`dvsa_gym.env.DVSATorqueEnv`.
     """
 
@@ -47,6 +50,7 @@ class DVSATorqueVectorEnv(VectorEnv):
         random_duration: float = 2.0,
         autoreset_mode: AutoresetMode | str = AutoresetMode.NEXT_STEP,
         render_mode: str | None = None,
+        max_episode_steps: int | None = None,
     ) -> None:
         self.config = TaskConfig.from_env_kwargs(
             scenario=scenario,
@@ -57,6 +61,13 @@ class DVSATorqueVectorEnv(VectorEnv):
             preview_times=preview_times,
             random_duration=random_duration,
         )
+        if max_episode_steps is not None and not (
+            isinstance(max_episode_steps, int | np.integer) and max_episode_steps >= 1
+        ):
+            raise ValueError(
+                f"max_episode_steps must be a positive integer or None, got {max_episode_steps!r}"
+            )
+        self.max_episode_steps = max_episode_steps
         self.num_envs = num_envs
         self.task = Task(self.config, num_envs=num_envs)
         self.params = self.task.params
@@ -93,6 +104,8 @@ class DVSATorqueVectorEnv(VectorEnv):
         motor, level = validate_action(actions, self.num_envs, self.params.num_levels)
         task = self.task
         reward, terminated, truncated = task.step(motor, level)
+        if self.max_episode_steps is not None:  # Gymnasium's TimeLimit, per row
+            truncated |= task.step_count >= self.max_episode_steps
         if self.autoreset_mode == AutoresetMode.NEXT_STEP and np.count_nonzero(self._needs_reset):
             # Gymnasium's next-step autoreset: envs that ended last step start over now.
             task.reset(self._rngs, self._needs_reset)

@@ -1,4 +1,10 @@
-"""Wrappers that give ``DVSA-Torque-v0`` the plain Box action stable-baselines3 needs."""
+"""Wrappers that give ``DVSA-Torque-v0`` a plain Box action (stable-baselines3, CleanRL, rl-zoo3).
+
+Both follow Gymnasium's wrapper conventions: they inherit
+:class:`gymnasium.utils.RecordConstructorArgs` (so ``env.spec`` can rebuild them and
+``check_env`` accepts them) and declare their spaces in ``__init__``. The registered id
+``DVSA-TorqueContinuous-v0`` is ``FollowScenarioStiffness``'s task without a wrapper.
+"""
 
 from __future__ import annotations
 
@@ -11,7 +17,7 @@ from gymnasium import spaces
 from dvsa_gym.observation import ObservationLayout
 
 
-class FlattenHybridAction(gym.ActionWrapper):
+class FlattenHybridAction(gym.ActionWrapper, gym.utils.RecordConstructorArgs):
     """Box(-1, 1, (2,)) action: [motor, stiffness code].
 
     ``motor`` is passed through (Eq. A1). The stiffness code c in [-1, 1] selects level
@@ -20,7 +26,8 @@ class FlattenHybridAction(gym.ActionWrapper):
     """
 
     def __init__(self, env: gym.Env) -> None:
-        super().__init__(env)
+        gym.utils.RecordConstructorArgs.__init__(self)
+        gym.ActionWrapper.__init__(self, env)
         self.num_levels = int(env.action_space["stiffness"].n)
         self.action_space = spaces.Box(-1.0, 1.0, shape=(2,), dtype=np.float32)
 
@@ -37,7 +44,7 @@ class FlattenHybridAction(gym.ActionWrapper):
         return {"motor": action[:1], "stiffness": level}
 
 
-class FollowScenarioStiffness(gym.Wrapper):
+class FollowScenarioStiffness(gym.Wrapper, gym.utils.RecordConstructorArgs):
     """Box(-1, 1, (1,)) action: the motor command only; the stiffness level sent to the
     mechanism is the one the scenario requests (read from the latest observation).
 
@@ -45,14 +52,17 @@ class FollowScenarioStiffness(gym.Wrapper):
     """
 
     def __init__(self, env: gym.Env) -> None:
-        super().__init__(env)
+        gym.utils.RecordConstructorArgs.__init__(self)
+        gym.Wrapper.__init__(self, env)
         self.action_space = spaces.Box(-1.0, 1.0, shape=(1,), dtype=np.float32)
         layout: ObservationLayout = env.unwrapped.task.layout
         self._requested_index = layout.requested_level
         self._requested = 0
 
-    def reset(self, **kwargs: Any) -> tuple[np.ndarray, dict[str, Any]]:
-        obs, info = self.env.reset(**kwargs)
+    def reset(
+        self, *, seed: int | None = None, options: dict[str, Any] | None = None
+    ) -> tuple[np.ndarray, dict[str, Any]]:
+        obs, info = self.env.reset(seed=seed, options=options)
         self._requested = int(obs[self._requested_index])
         return obs, info
 

@@ -14,14 +14,15 @@ One batched engine, :class:`ResidualEngine`, drives N episodes of the native
 
 - :class:`ResidualVecEnv`, a stable-baselines3 ``VecEnv`` (N envs in one NumPy call),
 - :class:`DVSATorqueResidualEnv`, the Gymnasium env registered as ``DVSA-TorqueResidual-v0``,
+  and :class:`DVSATorqueResidualVectorEnv`, its Gymnasium vector env (``gymnasium.make_vec``),
 - :class:`ResidualPolicy`, which wraps a trained model and a base controller into the
   ``predict()`` interface of the classical controllers, so ``evaluate.py`` scores both alike.
 
 Modules: :mod:`~agents.residual.config` (:class:`ResidualConfig`, ``config.json``),
 :mod:`~agents.residual.features` (Eq. RL2), :mod:`~agents.residual.shaping` (Eqs. RL1, RL4),
-:mod:`~agents.residual.engine`, :mod:`~agents.residual.env` (Gymnasium),
-:mod:`~agents.residual.vec_env` (SB3), :mod:`~agents.residual.policy` (loading a model),
-:mod:`~agents.residual.training` (SB3 callbacks) and :mod:`~agents.residual.validation` (model
+:mod:`~agents.residual.engine`, :mod:`~agents.residual.env` and
+:mod:`~agents.residual.vector_env` (Gymnasium), :mod:`~agents.residual.vec_env` (SB3),
+:mod:`~agents.residual.policy` (loading a model), :mod:`~agents.residual.training` (SB3 callbacks) and :mod:`~agents.residual.validation` (model
 selection, Eq. RL5).
 
 ``import agents.residual`` registers ``DVSA-TorqueResidual-v0`` (or use
@@ -46,10 +47,19 @@ from agents.residual.features import FEATURE_NAMES, LOWPASS_FEATURE, feature_nam
 from agents.residual.policy import ResidualPolicy, load_policy, model_actor
 from agents.residual.shaping import AppliedResidual
 from agents.residual.vec_env import ResidualVecEnv
+from agents.residual.vector_env import DVSATorqueResidualVectorEnv
+
+MAX_EPISODE_STEPS = 100_000
+"""``max_episode_steps`` of ``DVSA-TorqueResidual-v0`` [decisions]: the longest registered
+scenario (``paper-application``, 10 s) at the default 0.1 ms decision period, as
+``dvsa_gym.MAX_EPISODE_STEPS``; the default ``"random"`` scenario ends itself after 2 s =
+20,000 decisions."""
 
 register(
     id="DVSA-TorqueResidual-v0",
     entry_point="agents.residual.env:DVSATorqueResidualEnv",
+    vector_entry_point="agents.residual.vector_env:DVSATorqueResidualVectorEnv",
+    max_episode_steps=MAX_EPISODE_STEPS,
 )
 
 __all__ = [
@@ -57,6 +67,8 @@ __all__ = [
     "BASES",
     "CONFIG_FILE",
     "DVSATorqueResidualEnv",
+    "DVSATorqueResidualVectorEnv",
+    "MAX_EPISODE_STEPS",
     "FEATURE_NAMES",
     "LOWPASS_FEATURE",
     "MODEL_FILE",

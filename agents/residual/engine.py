@@ -1,7 +1,7 @@
 """The residual task engine: N residual-control episodes of the native task stepped together.
 
-It is the single source of the residual task; the Gymnasium env, the SB3 VecEnv and the
-validator all drive it.
+It is the single source of the residual task; the Gymnasium env and vector env, the SB3 VecEnv
+and the validator all drive it.
 """
 
 from __future__ import annotations
@@ -17,6 +17,12 @@ from agents.residual.config import ResidualConfig
 from agents.residual.features import features
 from agents.residual.shaping import AppliedResidual
 from dvsa_gym.task import Task
+
+CONTROL_METRICS_KEY = "control_metrics"
+"""The ``info`` key of an ended episode's control metrics: ``return`` (the sum of the agent's
+rewards), ``iae`` [Nm s], ``max_abs_error`` [Nm], ``refused_switches`` and ``steps`` (control
+periods). Our own key: ``episode``, ``_episode``, ``final_obs``, ``final_info`` and
+``TimeLimit.truncated`` belong to Gymnasium's and stable-baselines3's wrappers and vector envs."""
 
 
 class ResidualEngine:
@@ -69,6 +75,11 @@ class ResidualEngine:
             "steps": np.zeros(n, dtype=np.int64),
         }
 
+    def episode_stats(self) -> dict[str, np.ndarray]:
+        """The running episodes' control metrics so far (:data:`CONTROL_METRICS_KEY`), (N,)
+        arrays; a copy."""
+        return {k: v.copy() for k, v in self._episode_stats.items()}
+
     def seed(self, seeds: Sequence[int]) -> None:
         self._rngs = [seeding.np_random(int(s))[0] for s in seeds]
 
@@ -106,12 +117,15 @@ class ResidualEngine:
         )
 
     def step(
-        self, action: np.ndarray
+        self, action: np.ndarray, autoreset: bool = True
     ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, list[dict[str, Any]]]:
         """One agent decision: ``substeps`` control periods with the residual held.
 
-        Returns (agent obs, mean reward over the decision, terminated, truncated, infos); rows
-        that ended are reset, their last observation is in ``infos[i]["terminal_observation"]``.
+        Returns (agent obs, mean reward over the decision, terminated, truncated, infos); the
+        infos of rows that ended hold :data:`CONTROL_METRICS_KEY`. With ``autoreset`` those
+        rows are reset and their last observation is in ``infos[i]["terminal_observation"]``
+        (stable-baselines3's ``VecEnv`` convention); without it they are left as they ended
+        (the returned observation is their last one) until :meth:`reset_rows`.
         """
         action = np.asarray(action, dtype=np.float64).reshape(self.num_envs)
         if not np.isfinite(action).all():
@@ -150,17 +164,16 @@ class ResidualEngine:
         if done.any():
             final = self.agent_observation()
             for i in np.flatnonzero(done):
-                infos[i]["terminal_observation"] = final[i]
-                infos[i]["TimeLimit.truncated"] = bool(truncated[i])
-                infos[i]["episode_metrics"] = {k: float(v[i]) for k, v in stats.items()}
-                infos[i]["episode"] = {
-                    "r": float(stats["return"][i]),
-                    "l": int(stats["steps"][i] // cfg.substeps),
-                }
-            self._reset_rows(done)
+                infos[i][CONTROL_METRICS_KEY] = {k: float(v[i]) for k, v in stats.items()}
+                if autoreset:
+                    infos[i]["terminal_observation"] = final[i]
+            if not autoreset:
+                return final, mean_reward, terminated, truncated, infos
+            self.reset_rows(done)
         return self.agent_observation(), mean_reward, terminated, truncated, infos
 
-    def _reset_rows(self, mask: np.ndarray) -> None:
+    def reset_rows(self, mask: np.ndarray) -> None:
+        """Start new episodes in the rows selected by ``mask`` (the others carry on)."""
         if self._seeds is not None and self._fixed_seeds:
             for i in np.flatnonzero(mask):
                 self._rngs[i] = seeding.np_random(int(self._seeds[i]))[0]

@@ -52,7 +52,17 @@ class DVSATorqueResidualEnv(gym.Env):
     non-idealities, new ±30 % parameters every episode).
 
     ## Episode End
-    As ``DVSA-Torque-v0``: terminated at the deflection limit, truncated at the scenario's end.
+    As ``DVSA-Torque-v0``: terminated at the deflection limit, truncated at the scenario's end
+    (2 s = 20,000 decisions for the default ``"random"`` scenario and decision period); the
+    registration's ``max_episode_steps`` (100,000 decisions, the 10 s ``paper-application`` at
+    the default 0.1 ms) adds Gymnasium's ``TimeLimit``, which never ends a registered scenario
+    early at the default decision period.
+
+    ## Info
+    Empty while an episode runs; at its end, ``info["control_metrics"]`` holds the episode's
+    ``return``, ``iae`` [Nm s], ``max_abs_error`` [Nm], ``refused_switches`` and ``steps``
+    (control periods). The env writes none of the keys that Gymnasium's and SB3's wrappers own
+    (``episode``, ``_episode``, ``final_obs``, ``final_info``, ``TimeLimit.truncated``).
 
     ## Arguments
     The fields of :class:`ResidualConfig`: ``base``, ``residual_scale``, ``residual_penalty``,
@@ -62,6 +72,12 @@ class DVSATorqueResidualEnv(gym.Env):
     ## Version History
     * v0: initial release.
     * v0 (dvsa-gym 0.2): registered by ``agents.residual`` (was ``dvsa_gym``); same task.
+    * v0 (dvsa-gym 0.2): the per-episode metrics moved from ``info["episode_metrics"]`` to
+      ``info["control_metrics"]``, and the env no longer writes ``episode`` or
+      ``TimeLimit.truncated`` (they broke ``RecordEpisodeStatistics``); it no longer resets
+      itself at an episode end (the last observation is the one returned); registered with
+      ``max_episode_steps`` and a vector entry point
+      (:class:`agents.residual.vector_env.DVSATorqueResidualVectorEnv`); same task and reward.
     """
 
     metadata = {"render_modes": []}
@@ -82,8 +98,5 @@ class DVSATorqueResidualEnv(gym.Env):
         action = np.asarray(action, dtype=np.float64)
         if action.shape != (1,):
             raise ValueError(f"action must have shape (1,), got {action.shape}")
-        obs, reward, terminated, truncated, infos = self.engine.step(action)
-        info = infos[0]
-        if terminated[0] or truncated[0]:
-            obs = info.pop("terminal_observation")[None]
-        return obs[0], float(reward[0]), bool(terminated[0]), bool(truncated[0]), info
+        obs, reward, terminated, truncated, infos = self.engine.step(action, autoreset=False)
+        return obs[0], float(reward[0]), bool(terminated[0]), bool(truncated[0]), infos[0]

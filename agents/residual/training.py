@@ -10,6 +10,7 @@ import numpy as np
 from stable_baselines3.common.callbacks import BaseCallback, EvalCallback
 
 from agents.classical import CONTROLLER_NAMES
+from agents.residual.engine import CONTROL_METRICS_KEY
 from agents.residual.policy import model_actor
 from agents.residual.validation import FamilyScores, FamilyValidator, selection_score
 from dvsa_gym.files import atomic_write
@@ -102,8 +103,8 @@ class ControlEvalCallback(EvalCallback):
     def _log_success_callback(self, locals_: dict[str, Any], globals_: dict[str, Any]) -> None:
         super()._log_success_callback(locals_, globals_)
         info = locals_["info"]
-        if locals_["done"] and "episode_metrics" in info:
-            self._episodes.append(info["episode_metrics"])
+        if locals_["done"] and CONTROL_METRICS_KEY in info:
+            self._episodes.append(info[CONTROL_METRICS_KEY])
             self._terminated += int(not info.get("TimeLimit.truncated", False))
 
     def _on_step(self) -> bool:

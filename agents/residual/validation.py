@@ -22,7 +22,7 @@ import numpy as np
 from agents.evaluation.cases import resolve_scenario
 from agents.evaluation.suites import NOMINAL, EvalCase, validation
 from agents.residual.config import ResidualConfig
-from agents.residual.engine import ResidualEngine
+from agents.residual.engine import CONTROL_METRICS_KEY, ResidualEngine
 
 Actor = Callable[[np.ndarray], np.ndarray]
 """Agent observation (N, d) -> residual action (N,)."""
@@ -110,8 +110,8 @@ class FamilyValidator:
             while np.isnan(first).any():
                 obs, _, term, _, infos = engine.step(actor(obs))
                 for i, info in enumerate(infos):
-                    if "episode_metrics" in info and np.isnan(first[i]):
-                        metrics = info["episode_metrics"]
+                    if CONTROL_METRICS_KEY in info and np.isnan(first[i]):
+                        metrics = info[CONTROL_METRICS_KEY]
                         first[i] = metrics["iae"]
                         refused += int(metrics["refused_switches"])
                         terminated += int(term[i])

@@ -1,4 +1,11 @@
-"""The residual task as a stable-baselines3 ``VecEnv`` (N envs in one NumPy call)."""
+"""The residual task as a stable-baselines3 ``VecEnv`` (N envs in one NumPy call).
+
+Its ``infos`` follow SB3's ``VecEnv`` convention, as ``DummyVecEnv``'s: an ended episode's row
+holds ``terminal_observation`` and ``TimeLimit.truncated``; ``episode`` comes from
+``VecMonitor``, and the control metrics are under ``control_metrics``
+(:data:`agents.residual.engine.CONTROL_METRICS_KEY`). The Gymnasium vector env of the same task
+is :mod:`agents.residual.vector_env`.
+"""
 
 from __future__ import annotations
 
@@ -38,7 +45,11 @@ class ResidualVecEnv(VecEnv):
 
     def step_wait(self):
         obs, reward, terminated, truncated, infos = self.engine.step(self._actions)
-        return obs, reward.astype(np.float32), terminated | truncated, infos
+        done = terminated | truncated
+        for i in np.flatnonzero(done):
+            # SB3's VecEnv convention (as DummyVecEnv): bootstrap from truncated episodes
+            infos[i]["TimeLimit.truncated"] = bool(truncated[i] and not terminated[i])
+        return obs, reward.astype(np.float32), done, infos
 
     def close(self) -> None:
         pass
