@@ -124,7 +124,8 @@ class DVSATorqueEnv(gym.Env):
 
     ## Episode End
     Terminated: |deflection| beyond 11.46 deg (Table 1) or a non-finite state. Truncated: the
-    scenario's duration is reached.
+    scenario's duration is reached (2 s = 20,000 steps for the default ``"random"`` scenario),
+    or the registration's ``max_episode_steps`` (100,000) through Gymnasium's ``TimeLimit``.
 
     ## Arguments
     ``gymnasium.make("DVSA-Torque-v0", scenario="random", params="paper",
@@ -136,6 +137,10 @@ class DVSATorqueEnv(gym.Env):
 
     ## Version History
     * v0: initial release.
+    * v0 (dvsa-gym 0.2): registered with ``max_episode_steps=100_000`` (the 10 s
+      ``paper-application`` at 10 kHz; Gymnasium's ``TimeLimit``, never shorter than a
+      registered scenario at the default control period); the Box form
+      ``DVSA-TorqueContinuous-v0`` is registered beside it; same task.
     """
 
     metadata = {"render_modes": ["rgb_array"], "render_fps": 10}

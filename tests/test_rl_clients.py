@@ -84,9 +84,7 @@ def cleanrl_vector_chain(env: gym.vector.VectorEnv, clip_action: bool = True):
     if clip_action:
         env = vector.ClipAction(env)
     env = vector.NormalizeObservation(env)
-    env = vector.TransformObservation(
-        env, lambda obs: np.clip(obs, -10, 10), env.observation_space
-    )
+    env = vector.TransformObservation(env, lambda obs: np.clip(obs, -10, 10), env.observation_space)
     env = vector.NormalizeReward(env, gamma=GAMMA)
     return vector.TransformReward(env, lambda reward: np.clip(reward, -10, 10))
 
@@ -197,7 +195,10 @@ def test_vector_cleanrl_chain_records_the_true_returns_of_two_episodes_per_env(e
 
 
 CHECKED = {
-    **{f"{env_id} (unwrapped)": (lambda env_id=env_id: gym.make(env_id).unwrapped) for env_id in IDS},
+    **{
+        f"{env_id} (unwrapped)": (lambda env_id=env_id: gym.make(env_id).unwrapped)
+        for env_id in IDS
+    },
     **{f"{env_id} (gym.make)": (lambda env_id=env_id: gym.make(env_id)) for env_id in IDS},
     "DVSA-Torque-v0+FollowScenarioStiffness": lambda: FollowScenarioStiffness(
         gym.make("DVSA-Torque-v0")
@@ -334,7 +335,10 @@ def test_rl_zoo3_trains_a_few_hundred_steps_with_the_shipped_file(tmp_path, algo
         "-n", "256", "--eval-freq", "-1", "--seed", "0", "--log-folder", str(tmp_path),
         "--env-kwargs", "random_duration:0.01", "--hyperparams", *small,
     ]  # fmt: skip
-    env = {**os.environ, "PYTHONPATH": os.pathsep.join([str(ROOT), os.environ.get("PYTHONPATH", "")])}
+    env = {
+        **os.environ,
+        "PYTHONPATH": os.pathsep.join([str(ROOT), os.environ.get("PYTHONPATH", "")]),
+    }
     out = subprocess.run(command, capture_output=True, text=True, env=env, cwd=tmp_path)
     assert out.returncode == 0, out.stdout[-3000:] + out.stderr[-3000:]
     assert list(tmp_path.rglob(f"{env_id}.zip"))

@@ -22,11 +22,12 @@ Modules: :mod:`~agents.residual.config` (:class:`ResidualConfig`, ``config.json`
 :mod:`~agents.residual.features` (Eq. RL2), :mod:`~agents.residual.shaping` (Eqs. RL1, RL4),
 :mod:`~agents.residual.engine`, :mod:`~agents.residual.env` and
 :mod:`~agents.residual.vector_env` (Gymnasium), :mod:`~agents.residual.vec_env` (SB3),
-:mod:`~agents.residual.policy` (loading a model), :mod:`~agents.residual.training` (SB3 callbacks) and :mod:`~agents.residual.validation` (model
-selection, Eq. RL5).
+:mod:`~agents.residual.policy` (loading a model), :mod:`~agents.residual.training` (SB3
+callbacks) and :mod:`~agents.residual.validation` (model selection, Eq. RL5).
 
-``import agents.residual`` registers ``DVSA-TorqueResidual-v0`` (or use
-``gym.make("agents.residual:DVSA-TorqueResidual-v0")``, which imports it).
+``import agents.residual`` registers ``DVSA-TorqueResidual-v0`` with ``max_episode_steps`` and a
+vector entry point (or use ``gym.make("agents.residual:DVSA-TorqueResidual-v0")``, which
+imports it).
 """
 
 from __future__ import annotations
