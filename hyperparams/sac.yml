@@ -2,14 +2,15 @@
 # python -m rl_zoo3.train --algo sac --env <id> --gym-packages <dvsa_gym | agents.residual> \
 #     --conf-file hyperparams/sac.yml
 # Episodes are 0.2 s random scenarios (2,000 steps at 10 kHz); 4 envs give one gradient step
-# per 4 transitions, which is what a 2-core machine affords.
+# per 4 transitions. A starting point, not a tuned result: on the shared 2-core machine SAC ran
+# at ~7 steps/s and reached the zero command's return by 6,000 steps (README, rl-zoo3).
 
 DVSA-TorqueContinuous-v0:
   env_kwargs:
     random_duration: 0.2
   normalize: true
   n_envs: 4
-  n_timesteps: !!float 4e4
+  n_timesteps: !!float 1.2e4
   policy: 'MlpPolicy'
   learning_rate: !!float 1e-3
   buffer_size: 300000
@@ -26,7 +27,7 @@ DVSA-TorqueResidual-v0:
   env_kwargs:
     random_duration: 0.2
   n_envs: 4
-  n_timesteps: !!float 4e4
+  n_timesteps: !!float 1.2e4
   policy: 'MlpPolicy'
   learning_rate: !!float 1e-3
   buffer_size: 300000
