@@ -163,7 +163,8 @@ class DVSATorqueEnv(gym.Env):
     ## Episode End
     Terminated: |deflection| beyond 11.46 deg (Table 1), the true |joint torque| beyond the
     41.4 Nm rating (``DVSAParams.joint_torque_limit``) or a non-finite state. Truncated: the
-    scenario's duration is reached.
+    scenario's duration is reached (2 s = 20,000 steps for the default ``"random"`` scenario),
+    or the registration's ``max_episode_steps`` (100,000) through Gymnasium's ``TimeLimit``.
 
     ## Arguments
     ``gymnasium.make("DVSA-Torque-v0", scenario="random", params="paper",
@@ -179,7 +180,9 @@ class DVSATorqueEnv(gym.Env):
     * v0 (dvsa-gym 0.2): every argument and action checked (ranges, exact shapes, numeric
       only, no unknown keys; ``ResetNeeded`` before ``reset()``), finite observation bounds,
       ``max_steps_per_episode``; episodes also terminate on the joint torque rating (before,
-      a stiff level could carry up to 7452 Nm).
+      a stiff level could carry up to 7452 Nm); registered with ``max_episode_steps=100_000``
+      (the 10 s ``paper-application`` at 10 kHz; Gymnasium's ``TimeLimit``); the Box form
+      ``DVSA-TorqueContinuous-v0`` is registered beside it.
     """
 
     metadata = {"render_modes": ["rgb_array"], "render_fps": 10}
