@@ -716,6 +716,22 @@ def zoh_transitions(A, B, dt, group, out):
 
 
 # ------------------------------------------------------------------ scenario window refills
+@register_jitable
+def _disturbance_sum(t, i, disturbances):
+    """Sum over one side's disturbances (start, end, amplitude, omega, phase), each (D, N), of
+    those active on row i at t: A sin(omega t + phase) for a sine (omega != 0), A for a step."""
+    start, end, amplitude, omega, phase = disturbances
+    total = 0.0
+    for j in range(start.shape[0]):
+        if t >= start[j, i] and t < end[j, i]:
+            if omega[j, i] != 0.0:
+                wave = math.sin(omega[j, i] * t + phase[j, i])
+                total += wave * amplitude[j, i]
+            else:
+                total += amplitude[j, i]
+    return total
+
+
 @njit(cache=True, error_model="numpy")
 def fill_schedules(
     rows,
@@ -759,31 +775,19 @@ def fill_schedules(
                 i = rows[r]
                 t = (window_start[i] + c) * control_period
                 level = initial_level[i]
-                for j in range(request_t.shape[0]):
-                    if t >= request_t[j, i]:
-                        level = request_level[j, i]
+                for j in range(request_t.shape[0]):  # in time order (padded with inf)
+                    if t < request_t[j, i]:
+                        break
+                    level = request_level[j, i]
                 level_window[c, i] = level
                 on = initial_contact[i]
-                for j in range(event_t.shape[0]):
-                    if t >= event_t[j, i]:
-                        on = event_on[j, i]
+                for j in range(event_t.shape[0]):  # in time order (padded with inf)
+                    if t < event_t[j, i]:
+                        break
+                    on = event_on[j, i]
                 contact_window[c, i] = on
-                for side in range(2):
-                    start, end, amplitude, omega, phase = (
-                        motor_disturbances if side == 0 else load_disturbances
-                    )
-                    total = 0.0
-                    for j in range(start.shape[0]):
-                        if t >= start[j, i] and t < end[j, i]:
-                            if omega[j, i] != 0.0:
-                                wave = math.sin(omega[j, i] * t + phase[j, i])
-                                total += wave * amplitude[j, i]
-                            else:
-                                total += amplitude[j, i]
-                    if side == 0:
-                        motor_window[c, i] = total
-                    else:
-                        load_window[c, i] = total
+                motor_window[c, i] = _disturbance_sum(t, i, motor_disturbances)
+                load_window[c, i] = _disturbance_sum(t, i, load_disturbances)
 
 
 @njit(cache=True, error_model="numpy")
@@ -794,8 +798,8 @@ def fill_reference(
     column c of row i (c >= ``first_column``) is r(t) at t = (window_start[i] + c)
     control_period [s].
 
-    The piece at t is the number of piece starts <= t (``piece_start`` (P + 1, N), padded with
-    inf; ``coefficients`` (6, N, P + 1) = (a_0, a_1, A, b_0, b_1, b_2), column 0 the zero
+    The piece at t is the number of piece starts <= t (``piece_start`` (P + 1, N), strictly
+    increasing, padded with inf; ``coefficients`` (6, N, P + 1) = (a_0, a_1, A, b_0, b_1, b_2), column 0 the zero
     reference before the first piece), and r = a_0 + A sin(b_0 + t (b_1 + b_2 t)) + a_1 t in
     the arithmetic of :meth:`dvsa_gym.scenarios.ScenarioBatch.reference_rows`: the wave only
     where A != 0, the sweep only where b_2 != 0 and the slope only where a_1 != 0 (the terms it
@@ -815,10 +819,9 @@ def fill_reference(
             for r in range(first, min(first + SCHEDULE_TILE, rows.shape[0])):
                 i = rows[r]
                 t = (window_start[i] + c) * control_period
-                k = 0
-                for j in range(starts):
-                    if piece_start[j, i] <= t:
-                        k += 1
+                k = 0  # the piece starts are strictly increasing (padded with inf)
+                while k < starts and piece_start[k, i] <= t:
+                    k += 1
                 if A[i, k] != 0.0:
                     if b2[i, k] != 0.0:
                         x = b2[i, k] * t
