@@ -801,9 +801,10 @@ def fill_reference(
     The piece at t is the number of piece starts <= t (``piece_start`` (P + 1, N), strictly
     increasing, padded with inf; ``coefficients`` (6, N, P + 1) = (a_0, a_1, A, b_0, b_1,
     b_2), column 0 the zero reference before the first piece), and
-    r = a_0 + A sin(b_0 + t (b_1 + b_2 t)) + a_1 t in the arithmetic of :meth:`dvsa_gym.scenarios.ScenarioBatch.reference_rows`: the wave only
-    where A != 0, the sweep only where b_2 != 0 and the slope only where a_1 != 0 (the terms it
-    adds as exact zeros elsewhere).
+    r = a_0 + A sin(b_0 + t (b_1 + b_2 t)) + a_1 t, in the arithmetic of
+    :meth:`dvsa_gym.scenarios.ScenarioBatch.reference_rows`: the wave only where A != 0, the
+    sweep only where b_2 != 0 and the slope only where a_1 != 0 (it adds them as exact zeros
+    elsewhere).
     """
     a0, a1, A, b0, b1, b2 = (
         coefficients[0],
