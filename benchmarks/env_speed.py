@@ -303,7 +303,7 @@ def main() -> None:
         fmt = "{:,.3g}" if row["unit"] == "s" else "{:,.0f}"
         print(
             f"| {row['case']} | {row['N']} | {fmt.format(row['ours'])} {row['unit']} | "
-            f"{fmt.format(row['reference'])} {row['unit']} | {row['ratio']:.2f} |"
+            f"{fmt.format(row['reference'])} {row['unit']} | {row['ratio']:.3g} |"
         )
     for side, name in (("ours", "residual PPO"), ("reference", "Pendulum-v1 PPO")):
         s = ppo[side]
