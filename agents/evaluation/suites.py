@@ -276,6 +276,16 @@ def validation() -> tuple[EvalCase, ...]:
     return _benchmark_families(VALIDATION_NOISY_SEEDS, VALIDATION_RANDOMIZED_SEEDS)
 
 
+SMOKE_SEEDS = (900,)
+"""Seed of the ``smoke`` suite (no other suite uses it)."""
+
+
+def smoke() -> tuple[EvalCase, ...]:
+    """Two 1 s cases (``step-0`` and ``step-0-disturbance``, realistic, one seed): a suite for
+    tests of the tools that score on a suite (``benchmarks/seeds.py``), not for results."""
+    return tuple(_case(s, "realistic", SMOKE_SEEDS) for s in ("step-0", "step-0-disturbance"))
+
+
 SUITES: Mapping[str, Callable[[], tuple[EvalCase, ...]]] = {
     "paper": paper,
     "paper-disturbance": paper_disturbance,
@@ -284,6 +294,7 @@ SUITES: Mapping[str, Callable[[], tuple[EvalCase, ...]]] = {
     "benchmark": benchmark,
     "validation": validation,
     "robustness-40": robustness_40,
+    "smoke": smoke,
 }
 """Suite name -> the function that builds its cases."""
 

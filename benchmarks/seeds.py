@@ -1,0 +1,152 @@
+"""Train the default configuration with several seeds in parallel processes, score each kept
+model on a suite that neither training nor selection saw, and aggregate over seeds
+(docs/results.md, "Five seeds"; agents/residual/seeds.py does the work).
+
+    python benchmarks/seeds.py --seeds 0 1 2 3 4                 # train.py's defaults, suite test
+    python benchmarks/seeds.py --seeds 0 1 --timesteps 600000 --jobs 2 --out models/seeds
+    python benchmarks/seeds.py --out models/seeds --aggregate-only    # re-read result.json files
+    python benchmarks/seeds.py --seeds 0 1 2 3 4 -- --base none   # flags after -- go to train.py
+
+Each seed trains into ``<out>/seed-<s>`` (model folder, ``train.log``, ``result.json``) with
+TensorBoard logs in ``<out>/runs/seed-<s>``; every classical controller runs once on the suite
+(``<out>/reference.json``); the aggregate is ``<out>/seeds.md``, ``seeds.json``, ``seeds.png``.
+Every file is written atomically. Each process trains with one torch thread.
+"""
+
+from __future__ import annotations
+
+import argparse
+import concurrent.futures
+import multiprocessing
+import os
+import sys
+import time
+from pathlib import Path
+
+ROOT = Path(__file__).resolve().parents[1]
+sys.path.insert(0, str(ROOT))
+
+import train  # noqa: E402
+from agents.evaluation.suites import suite_names  # noqa: E402
+from agents.residual.seeds import (  # noqa: E402
+    aggregate,
+    classical_reference,
+    train_seed,
+    write_aggregate,
+)
+from dvsa_gym.files import write_json  # noqa: E402
+
+
+def parse_args(argv: list[str] | None) -> tuple[argparse.Namespace, list[str]]:
+    parser = argparse.ArgumentParser(
+        description=__doc__.split("\n\n")[0],
+        formatter_class=argparse.RawDescriptionHelpFormatter,
+    )
+    parser.add_argument(
+        "--seeds", type=int, nargs="+", default=[0, 1, 2, 3, 4], help="training seeds (default 0-4)"
+    )
+    parser.add_argument(
+        "--timesteps",
+        type=train.POSITIVE_INT,
+        help=f"decisions per seed (default train.py's {train.DEFAULTS['timesteps']:,})",
+    )
+    parser.add_argument(
+        "--suite",
+        default="test",
+        help=f"the suite each kept model is scored on, one of {suite_names()} (default test)",
+    )
+    parser.add_argument(
+        "--jobs", type=train.POSITIVE_INT, default=2, help="parallel processes (default 2)"
+    )
+    parser.add_argument(
+        "--out", default="models/seeds", help="folder of the runs and tables (default models/seeds)"
+    )
+    parser.add_argument(
+        "--aggregate-only",
+        action="store_true",
+        help="train nothing: aggregate the seeds' result.json and reference.json in --out",
+    )
+    args, rest = parser.parse_known_args(argv)
+    if rest and rest[0] == "--":
+        rest = rest[1:]
+    if not args.aggregate_only and args.suite not in suite_names():
+        parser.error(f"--suite must be one of {suite_names()}, got {args.suite!r}")
+    if len(set(args.seeds)) != len(args.seeds) or min(args.seeds) < 0:
+        parser.error(f"--seeds must be distinct integers >= 0, got {args.seeds}")
+    return args, rest
+
+
+def seed_options(base: dict, seed: int, out: Path, suite: str, command: str) -> dict:
+    """train_seed's argument for one seed: its own model and TensorBoard folders."""
+    options = dict(base)
+    options.update(
+        seed=seed,
+        out=str(out / f"seed-{seed}"),
+        logdir=str(out / "runs" / f"seed-{seed}"),
+        suite=suite,
+        command=f"{command} [seed {seed}]",
+    )
+    options["given"] = sorted({*options.get("given", ()), "seed", "out", "logdir"})
+    return options
+
+
+def main(argv: list[str] | None = None) -> int:
+    args, train_flags = parse_args(argv)
+    command = " ".join(["python", "benchmarks/seeds.py", *(sys.argv[1:] if argv is None else argv)])
+    out = Path(args.out)
+    import json
+
+    if args.aggregate_only:
+        results = [
+            json.loads(p.read_text(encoding="utf-8"))
+            for p in sorted(out.glob("seed-*/result.json"))
+        ]
+        reference = json.loads((out / "reference.json").read_text(encoding="utf-8"))
+    else:
+        if args.timesteps is not None:
+            train_flags = [*train_flags, "--timesteps", str(args.timesteps)]
+        base = train.parse_args(train_flags)
+        if base["resume"]:
+            print("error: --resume is not supported by benchmarks/seeds.py", file=sys.stderr)
+            return 2
+        os.environ.setdefault("OMP_NUM_THREADS", "1")  # inherited by the spawned workers
+        os.environ.setdefault("MKL_NUM_THREADS", "1")
+        start = time.perf_counter()
+        context = multiprocessing.get_context("spawn")
+        results = []
+        with concurrent.futures.ProcessPoolExecutor(args.jobs, mp_context=context) as pool:
+            futures = {
+                pool.submit(train_seed, seed_options(base, s, out, args.suite, command)): s
+                for s in args.seeds
+            }
+            print(f"training seeds {args.seeds} in {args.jobs} processes; logs in {out}/seed-*/")
+            reference = classical_reference(args.suite)  # meanwhile, in this process
+            write_json(out / "reference.json", reference)
+            print(f"classical reference on {args.suite!r}: {reference['wall_time_s']:.0f} s")
+            for future in concurrent.futures.as_completed(futures):
+                result = future.result()
+                write_json(Path(result["out"]) / "result.json", result)
+                results.append(result)
+                print(
+                    f"seed {result['seed']}: {result['status']} in "
+                    f"{result['wall_time_s'] / 60:.1f} min"
+                    + (f" ({result['error']})" if result["error"] else "")
+                )
+        print(f"all seeds in {(time.perf_counter() - start) / 60:.1f} min")
+    results.sort(key=lambda r: r["seed"])
+    table = aggregate(results, reference, base="drc-i" if not results else _base(results))
+    table["command"] = command
+    paths = write_aggregate(table, out)
+    print(paths["markdown"].read_text(encoding="utf-8"))
+    print("written: " + ", ".join(str(p) for p in paths.values()))
+    return 0 if all(r["status"] == "finished" for r in results) else 1
+
+
+def _base(results: list[dict]) -> str:
+    """The yardstick base of the runs (``drc-i`` for pure RL, as in Eq. RL5)."""
+    base = results[0].get("base", "drc-i")
+    return "drc-i" if base == "none" else base
+
+
+if __name__ == "__main__":
+    sys.exit(main())
