@@ -28,6 +28,11 @@ from pathlib import Path
 from typing import Any
 
 from agents.residual.run import build_model, residual_config, run
+from dvsa_gym.scenarios import GENERATORS as SCENARIO_GENERATORS
+
+TRAINING_NONIDEALITIES = ("training", "envelope")
+"""Values of ``--nonidealities``: a preset of dvsa_gym/params.py, or a mix of them
+(agents/residual/vec_env.py, ``MIXED_NONIDEALITIES``)."""
 
 __all__ = ["DEFAULTS", "build_model", "main", "parse_args", "residual_config", "run"]
 
@@ -49,6 +54,8 @@ DEFAULTS: dict[str, Any] = {
     "critic_warmup": 50_000,
     "checkpoint_freq": 500_000,
     "random_duration": 2.0,
+    "scenario": "random",
+    "nonidealities": "training",
     "n_steps": 128,
     "batch_size": 1024,
     "n_epochs": 5,
@@ -185,6 +192,19 @@ def parse_args(argv: list[str] | None = None) -> dict[str, Any]:
         "--random-duration",
         type=POSITIVE_FLOAT,
         help=f"length of each random training scenario [s] (default {DEFAULTS['random_duration']})",
+    )
+    add(
+        "--scenario",
+        choices=list(SCENARIO_GENERATORS),
+        help="training scenario generator: 'random' (docs/scenarios.md) or 'random-envelope', "
+        f"the operating envelope (docs/envelope.md) (default {DEFAULTS['scenario']})",
+    )
+    add(
+        "--nonidealities",
+        choices=list(TRAINING_NONIDEALITIES),
+        help="training non-idealities: 'training' (realistic, J and B within +/-30 %%) or "
+        "'envelope' (J and B within +/-40 %%, the envs split over ideal, realistic, noisy and "
+        f"undelayed sensors; docs/envelope.md) (default {DEFAULTS['nonidealities']})",
     )
     add(
         "--n-steps",

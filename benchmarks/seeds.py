@@ -27,11 +27,13 @@ ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 
 import train  # noqa: E402
+from agents.classical import CONTROLLER_NAMES  # noqa: E402
 from agents.evaluation.suites import suite_names  # noqa: E402
 from agents.residual.seeds import (  # noqa: E402
     aggregate,
     classical_reference,
     train_seed,
+    validation_scores,
     write_aggregate,
 )
 from dvsa_gym.files import write_json  # noqa: E402
@@ -115,6 +117,13 @@ def main(argv: list[str] | None = None) -> int:
         context = multiprocessing.get_context("spawn")
         results = []
         with concurrent.futures.ProcessPoolExecutor(args.jobs, mp_context=context) as pool:
+            if base["selection"] == "families":  # Eq. RL5's yardstick, once for every seed
+                path = out / "validation_reference.json"
+                if not path.is_file():
+                    jobs = {n: pool.submit(validation_scores, base, n) for n in CONTROLLER_NAMES}
+                    write_json(path, {n: job.result() for n, job in jobs.items()})
+                    print(f"validation reference: {(time.perf_counter() - start) / 60:.1f} min")
+                base = {**base, "validation_reference": str(path)}
             futures = {
                 pool.submit(train_seed, seed_options(base, s, out, args.suite, command)): s
                 for s in args.seeds

@@ -139,8 +139,10 @@ class DVSAParams:
         for name, (low, high, low_open) in PARAM_RANGES.items():
             _check_range(f"DVSAParams.{name}", getattr(self, name), low, high, low_open)
         levels = self.branches_on_per_level
-        if not isinstance(levels, tuple) or len(levels) < 1 or any(
-            not isinstance(n, int) or not 0 <= n <= NUM_BRANCHES for n in levels
+        if (
+            not isinstance(levels, tuple)
+            or len(levels) < 1
+            or any(not isinstance(n, int) or not 0 <= n <= NUM_BRANCHES for n in levels)
         ):
             raise ValueError(
                 "DVSAParams.branches_on_per_level must be a non-empty tuple of ints in "
@@ -328,14 +330,49 @@ class NonIdealities:
         return self == NonIdealities.ideal()
 
 
+ENVELOPE_RANDOMIZATION = 0.4
+"""+/- fraction of J_m, J_l, B_m, B_l in the envelope presets (docs/envelope.md); K nominal."""
+ENVELOPE_NOISE_FACTOR = 3.0
+"""``envelope-noisy``: the realistic sensor noise standard deviations times this."""
+
+_REALISTIC = NonIdealities.realistic()
 NONIDEALITY_PRESETS = {
     "ideal": NonIdealities.ideal(),
     "realistic": NonIdealities.realistic(),
     "training": NonIdealities.realistic(param_randomization=0.3, stiffness_randomization=0.0),
+    "envelope": NonIdealities.realistic(
+        param_randomization=ENVELOPE_RANDOMIZATION, stiffness_randomization=0.0
+    ),
+    "envelope-ideal": NonIdealities(
+        deflection_noise_std=0.0,
+        deflection_resolution=0.0,
+        velocity_noise_std=0.0,
+        actuation_delay=False,
+        param_randomization=ENVELOPE_RANDOMIZATION,
+        stiffness_randomization=0.0,
+    ),
+    "envelope-noisy": NonIdealities(
+        deflection_noise_std=ENVELOPE_NOISE_FACTOR * _REALISTIC.deflection_noise_std,
+        velocity_noise_std=ENVELOPE_NOISE_FACTOR * _REALISTIC.velocity_noise_std,
+        param_randomization=ENVELOPE_RANDOMIZATION,
+        stiffness_randomization=0.0,
+    ),
+    "envelope-no-delay": NonIdealities(
+        actuation_delay=False,
+        param_randomization=ENVELOPE_RANDOMIZATION,
+        stiffness_randomization=0.0,
+    ),
 }
 """Named non-ideality sets accepted by the env's ``nonidealities=`` argument. ``training``:
 realistic, with J_m, J_l, B_m, B_l drawn per episode within +/- 30 % (K stays nominal: its error
-is invisible to the sensor, see ``stiffness_randomization``)."""
+is invisible to the sensor, see ``stiffness_randomization``). ``envelope``: realistic with
+J_m, J_l, B_m, B_l within +/- 40 %; ``envelope-ideal``: the same plant draws with exact sensors
+and no actuation delay (friction and saturation stay); ``envelope-noisy``: 3 x the realistic
+sensor noise; ``envelope-no-delay``: realistic sensors without the one-period delay. Training on
+the envelope mixes the four sensor settings (agents/residual/vec_env.py,
+:data:`ENVELOPE_SENSOR_PRESETS`; docs/envelope.md)."""
+ENVELOPE_SENSOR_PRESETS = ("envelope-ideal", "envelope", "envelope-noisy", "envelope-no-delay")
+"""The sensor settings of the envelope, each 1/4 of the training envs under ``envelope``."""
 
 
 def nonidealities_preset(name: str) -> NonIdealities:
@@ -412,6 +449,7 @@ __all__ = [
     "PARAM_RANGES",
     "PRESETS",
     "NONIDEALITY_PRESETS",
+    "ENVELOPE_SENSOR_PRESETS",
     "RANDOMIZED_FIELDS",
     "check_randomization",
     "preset",

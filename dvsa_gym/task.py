@@ -26,11 +26,12 @@ from dvsa_gym.params import (
     preset,
 )
 from dvsa_gym.scenarios import (
+    GENERATORS,
     MAX_DURATION,
     Scenario,
     ScenarioBatch,
+    draw_scenario,
     load_scenario,
-    random_scenario,
 )
 from dvsa_gym.simulator import Simulator, per_row
 
@@ -98,8 +99,9 @@ class TaskConfig:
     """Everything that defines the task; saved next to trained models.
 
     Attributes:
-        scenario: a registered scenario name, a JSON path, ``"random"`` (a fresh seeded
-            scenario every episode) or a :class:`Scenario`; or a tuple of names/paths/
+        scenario: a registered scenario name, a JSON path, a generator (``"random"`` or
+            ``"random-envelope"``: a fresh seeded scenario every episode, docs/scenarios.md
+            and docs/envelope.md) or a :class:`Scenario`; or a tuple of names/paths/
             scenarios, one per row (N of them: a fixed suite of different episodes in one
             batch, e.g. a validation suite).
         params: a parameter preset name or a :class:`DVSAParams`.
@@ -107,7 +109,7 @@ class TaskConfig:
         control_period: seconds per env step (the agent's decision period).
         substeps: simulation steps per env step (sim period = control_period / substeps).
         preview_times: reference preview horizons [s], multiples of control_period.
-        random_duration: length of ``"random"`` scenarios [s].
+        random_duration: length of generated (``"random"``, ``"random-envelope"``) scenarios [s].
         max_steps_per_episode: cap on the control steps of one episode (memory grows with
             it); a longer scenario is refused with ValueError.
 
@@ -219,7 +221,7 @@ class Task:
                     f"but num_envs is {num_envs}"
                 )
             self._fixed_scenarios = [load_scenario(s) for s in config.scenario]
-        elif isinstance(config.scenario, Scenario) or config.scenario != "random":
+        elif isinstance(config.scenario, Scenario) or config.scenario not in GENERATORS:
             self._fixed_scenarios = [load_scenario(config.scenario)] * num_envs
         for scenario in self._fixed_scenarios or ():
             scenario.validate_levels(self.params.num_levels)
@@ -285,7 +287,12 @@ class Task:
         column = self._column()  # before the step counts of ``rows`` go back to 0
         if self._fixed_scenarios is None:
             new = [
-                random_scenario(rngs[i], self.params.num_levels, self.config.random_duration)
+                draw_scenario(
+                    self.config.scenario,
+                    rngs[i],
+                    self.params.num_levels,
+                    self.config.random_duration,
+                )
                 for i in rows
             ]
             for i, s in zip(rows, new, strict=True):

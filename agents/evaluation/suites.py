@@ -55,7 +55,25 @@ RANDOMIZED_SEEDS = tuple(range(8))
 NOISY_SEEDS = tuple(range(4))
 """Seeds of the realistic (noisy) cases with the nominal plant: 4 noise realizations."""
 
-FAMILIES = ("step", "application", "disturbance", "contact", "mismatch", "randomized", "custom")
+TEST_FAMILIES = (
+    "step",
+    "step-reversal",
+    "ramp",
+    "sine",
+    "chirp",
+    "switch-loaded",
+    "contact-disturbance",
+    "mismatch-40",
+    "randomized-40",
+    "sensors",
+)
+"""The families of the sealed ``test`` suite, one per family of the envelope (docs/envelope.md)."""
+FAMILIES = tuple(
+    dict.fromkeys(
+        ("step", "application", "disturbance", "contact", "mismatch", "randomized", "custom")
+        + TEST_FAMILIES
+    )
+)
 """Values of :attr:`EvalCase.family`, the rows of the per-family table."""
 
 
@@ -286,6 +304,112 @@ def smoke() -> tuple[EvalCase, ...]:
     return tuple(_case(s, "realistic", SMOKE_SEEDS) for s in ("step-0", "step-0-disturbance"))
 
 
+TEST_NOISY_SEEDS = (7000, 7001)
+"""Noise seeds of the ``test`` suite's realistic cases (no other suite uses 7000-7999)."""
+TEST_IDEAL_SEEDS = (7000,)
+"""Ideal cases are deterministic: one episode says everything."""
+TEST_RANDOMIZED_SEEDS = tuple(range(7100, 7108))
+"""Plant draws of the ``test`` suite's +/-40 % randomized cases."""
+TEST_IDEAL_FAMILIES = ("step", "sine", "chirp", "switch-loaded", "contact-disturbance")
+"""Families whose scenarios also run with ideal sensors (the others: realistic only)."""
+
+
+def test() -> tuple[EvalCase, ...]:
+    """The sealed test suite (docs/envelope.md, "The suites"): every family of the envelope,
+    used for nothing during training or selection.
+
+    - the reference families (``step``, ``step-reversal``, ``ramp``, ``sine`` up to 50 Hz,
+      ``chirp`` up to 100 Hz), ``switch-loaded`` and ``contact-disturbance``: the scenarios of
+      :mod:`agents.evaluation.sealed` on the nominal plant with realistic sensors (2 noise
+      seeds) and, for :data:`TEST_IDEAL_FAMILIES`, also with ideal sensors;
+    - ``mismatch-40``: J_m, J_l, B_m, B_l each x0.6 and x1.4, one at a time, on
+      ``test-step-1``, ``test-step-2`` (alternating) and ``test-sine-2``, realistic;
+    - ``randomized-40``: J and B drawn within +/- 40 % (``envelope``) on the four step
+      scenarios, 8 draws each, and with ideal sensors (``envelope-ideal``) on ``test-step-3``;
+    - ``sensors``: 3 x the sensor noise (``envelope-noisy``) and no actuation delay
+      (``envelope-no-delay``) on ``test-step-2`` and ``test-sine-2``, 2 draws each.
+    """
+    from agents.evaluation.sealed import scenarios
+
+    table = scenarios()
+    by_name = {scenario.name: scenario for _, scenario in table}
+    cases: list[EvalCase] = []
+    for family, scenario in table:
+        cases.append(
+            EvalCase(
+                name=scenario.name,
+                scenario=scenario,
+                family=family,
+                nonidealities="realistic",
+                seeds=TEST_NOISY_SEEDS,
+            )
+        )
+        if family in TEST_IDEAL_FAMILIES:
+            cases.append(
+                EvalCase(
+                    name=f"{scenario.name} [ideal]",
+                    scenario=scenario,
+                    family=family,
+                    nonidealities="ideal",
+                    seeds=TEST_IDEAL_SEEDS,
+                )
+            )
+    for i, (symbol, field_name) in enumerate(MISMATCH_FIELDS.items()):
+        for j, factor in enumerate(WIDE_MISMATCH_FACTORS):
+            plant = NOMINAL.replace(**{field_name: getattr(NOMINAL, field_name) * factor})
+            label = f"{symbol} x{factor:g}"
+            step_name = ("test-step-1", "test-step-2")[(i + j) % 2]
+            for name in (step_name, "test-sine-2"):
+                cases.append(
+                    EvalCase(
+                        name=f"{name} [{label}]",
+                        scenario=by_name[name],
+                        family="mismatch-40",
+                        plant=plant,
+                        plant_label=label,
+                        nonidealities="realistic",
+                        seeds=TEST_IDEAL_SEEDS,
+                    )
+                )
+    for level in range(NUM_PAPER_LEVELS):
+        cases.append(
+            EvalCase(
+                name=f"test-step-{level} [random +/-40 %]",
+                scenario=by_name[f"test-step-{level}"],
+                family="randomized-40",
+                plant_label="random +/-40 %",
+                nonidealities="envelope",
+                seeds=TEST_RANDOMIZED_SEEDS,
+            )
+        )
+    cases.append(
+        EvalCase(
+            name="test-step-3 [random +/-40 %, ideal sensors]",
+            scenario=by_name["test-step-3"],
+            family="randomized-40",
+            plant_label="random +/-40 %",
+            nonidealities="envelope-ideal",
+            seeds=TEST_RANDOMIZED_SEEDS,
+        )
+    )
+    for preset in ("envelope-noisy", "envelope-no-delay"):
+        for name in ("test-step-2", "test-sine-2"):
+            cases.append(
+                EvalCase(
+                    name=f"{name} [{preset}]",
+                    scenario=by_name[name],
+                    family="sensors",
+                    plant_label="random +/-40 %",
+                    nonidealities=preset,
+                    seeds=TEST_NOISY_SEEDS,
+                )
+            )
+    return tuple(cases)
+
+
+test.__test__ = False  # not a pytest test, whatever imports it
+
+
 SUITES: Mapping[str, Callable[[], tuple[EvalCase, ...]]] = {
     "paper": paper,
     "paper-disturbance": paper_disturbance,
@@ -295,6 +419,7 @@ SUITES: Mapping[str, Callable[[], tuple[EvalCase, ...]]] = {
     "validation": validation,
     "robustness-40": robustness_40,
     "smoke": smoke,
+    "test": test,
 }
 """Suite name -> the function that builds its cases."""
 

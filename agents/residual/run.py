@@ -28,6 +28,8 @@ def residual_config(options: dict[str, Any]):
         residual_highpass=float(options["residual_highpass"]),
         decision_period=float(options["decision_period"]),
         random_duration=float(options["random_duration"]),
+        scenario=options.get("scenario", "random"),
+        nonidealities=options.get("nonidealities", "training"),
     )
 
 
@@ -97,6 +99,8 @@ TASK_OPTIONS = (
     "residual_highpass",
     "decision_period",
     "random_duration",
+    "scenario",
+    "nonidealities",
 )
 """train.py's options that are fields of the :class:`ResidualConfig` (the task)."""
 
@@ -246,6 +250,7 @@ def run(options: dict[str, Any], command: str) -> int:
     from stable_baselines3.common.callbacks import CallbackList
     from stable_baselines3.common.vec_env import VecMonitor
 
+    from agents.classical import CONTROLLER_NAMES
     from agents.residual import MODEL_FILE, ResidualVecEnv
     from agents.residual.folder import KILLED, RUNNING, RunFolder, process_record
     from agents.residual.modelfile import (
@@ -263,7 +268,8 @@ def run(options: dict[str, Any], command: str) -> int:
         FamilySelection,
         SaveBestAtomic,
     )
-    from agents.residual.validation import FamilyValidator
+    from agents.residual.validation import FamilyValidator, classical_scores
+    from agents.residual.vec_env import training_vec_env
 
     # One thread for rollout inference (64 rows) and for the updates (batches of 1024), chosen
     # by measurement (README, "Speed"): on the shared 2-core machine an Adam step of the
@@ -278,7 +284,7 @@ def run(options: dict[str, Any], command: str) -> int:
         print(f"error: {error}", file=sys.stderr)
         return 2
     config = residual_config(options)
-    env = VecMonitor(ResidualVecEnv(config, options["n_envs"], seed=options["seed"]))
+    env = VecMonitor(training_vec_env(config, options["n_envs"], seed=options["seed"]))
     eval_env = VecMonitor(
         ResidualVecEnv(
             config, options["validation_episodes"], seed=VALIDATION_SEED, fixed_seeds=True
@@ -379,12 +385,16 @@ def run(options: dict[str, Any], command: str) -> int:
     selection = None
     if options["selection"] == "families":
         previous_best = kept["selected"] if kept and kept["role"] == "selected" else None
+        reference = options.get("validation_reference")
         selection = FamilySelection(
             FamilyValidator(config),
             out / MODEL_FILE,
             previous_best,
             out / "evaluated",
             save=folder.save,
+            classical=(
+                None if reference is None else classical_scores(config, CONTROLLER_NAMES, reference)
+            ),
         )
     eval_callback = ControlEvalCallback(
         eval_env,

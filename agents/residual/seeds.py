@@ -149,6 +149,22 @@ def train_seed(options: dict[str, Any]) -> dict[str, Any]:
     return result
 
 
+def validation_scores(options: dict[str, Any], name: str) -> dict[str, Any]:
+    """The classical controller ``name`` alone on the ``validation`` suite, for the task of
+    ``options`` (train.py's), as JSON values: what model selection (Eq. RL5) divides by. The
+    seeds of one protocol share it (``options["validation_reference"]``, read by
+    :func:`agents.residual.validation.classical_scores`); it does not depend on the seed."""
+    import dataclasses
+
+    import torch
+
+    from agents.residual.run import residual_config
+    from agents.residual.validation import FamilyValidator
+
+    torch.set_num_threads(1)
+    return dataclasses.asdict(FamilyValidator(residual_config(options)).run_controller(name))
+
+
 def classical_reference(suite_name: str, names: Sequence[str] | None = None) -> dict[str, Any]:
     """Every classical controller alone on the suite, once (they do not depend on the seed).
 
@@ -334,7 +350,8 @@ def markdown(table: Mapping[str, Any]) -> str:
         )
         per_seed = ", ".join(f"{s}: {v:.3f}" for s, v in row["ratios"].items()) or "—"
         lines.append(
-            f"| {row['family']} | `{row['best_classical']}` | {1e3 * row['best_classical_iae']:.2f} "
+            f"| {row['family']} | `{row['best_classical']}` "
+            f"| {1e3 * row['best_classical_iae']:.2f} "
             f"| {_fmt(row['iqm'])} | {ci} | {worst} | {per_seed} "
             f"| {_fmt(row.get('meets_iqm_floor'))} | {_fmt(row.get('meets_worst_floor'))} |"
         )

@@ -157,6 +157,10 @@ class FamilySelection(BaseCallback):
         keep_dir: if given, every validated model is also saved there as
             ``<decisions>.zip`` (for studies of the learning run).
         save: how a model is written (default :func:`saver` of the validator's config).
+        classical: the classical controllers' scores on the validator's suite, if they are
+            known already (:func:`agents.residual.validation.classical_scores`; the seeds of
+            ``benchmarks/seeds.py`` share one computation); else computed at the first
+            validation.
     """
 
     def __init__(
@@ -166,6 +170,7 @@ class FamilySelection(BaseCallback):
         best: dict[str, Any] | None = None,
         keep_dir: str | Path | None = None,
         save: Save | None = None,
+        classical: dict[str, FamilyScores] | None = None,
     ) -> None:
         super().__init__()
         self.save = saver(validator.config) if save is None else save
@@ -173,7 +178,9 @@ class FamilySelection(BaseCallback):
         self.path = Path(path)
         self.keep_dir = None if keep_dir is None else Path(keep_dir)
         self.base: FamilyScores | None = None
-        self.classical: dict[str, FamilyScores] = {}
+        self.classical: dict[str, FamilyScores] = dict(classical or {})
+        if self.classical:
+            self.base = self.classical[validator.base_name]
         self.best = best
         """Decisions and ratios of the kept model."""
         self.best_ratio = np.inf if best is None else float(best["ratios"]["worst"])

@@ -146,3 +146,28 @@ class FamilyValidator:
 def zero_actor(obs: np.ndarray) -> np.ndarray:
     """No residual: the base controller alone."""
     return np.zeros(len(obs))
+
+
+def classical_scores(
+    config: ResidualConfig, names: Sequence[str], path: str | None = None
+) -> dict[str, FamilyScores]:
+    """Every classical controller of ``names`` alone on the default validation suite, read from
+    the JSON file ``path`` when it exists, else computed (and written there atomically when
+    ``path`` is given). The scores do not depend on the training seed, nor on the residual's
+    options: a zero residual leaves the base alone."""
+    import json
+    from pathlib import Path
+
+    from dvsa_gym.files import write_json
+
+    if path is not None and Path(path).is_file():
+        data = json.loads(Path(path).read_text(encoding="utf-8"))
+        missing = sorted(set(names) - set(data))
+        if missing:
+            raise ValueError(f"validation reference {path!r} lacks the controllers {missing}")
+        return {name: FamilyScores(**data[name]) for name in names}
+    validator = FamilyValidator(config)
+    scores = {name: validator.run_controller(name) for name in names}
+    if path is not None:
+        write_json(path, {name: dataclasses.asdict(s) for name, s in scores.items()})
+    return scores

@@ -30,7 +30,13 @@ from dvsa_gym.scenarios.fields import (
     ScenarioError,
 )
 from dvsa_gym.scenarios.files import SCHEMA_PATH, load_scenario, save_scenario
-from dvsa_gym.scenarios.generator import random_scenario
+from dvsa_gym.scenarios.generator import (
+    ENVELOPE_SCENARIO,
+    GENERATORS,
+    draw_scenario,
+    envelope_scenario,
+    random_scenario,
+)
 from dvsa_gym.scenarios.registry import (
     NUM_PAPER_LEVELS,
     RANDOM_SCENARIO,
@@ -65,6 +71,10 @@ __all__ = [
     "StiffnessRequest",
     "load_scenario",
     "random_scenario",
+    "envelope_scenario",
+    "draw_scenario",
+    "GENERATORS",
+    "ENVELOPE_SCENARIO",
     "save_scenario",
     "scenario_names",
 ]

@@ -37,6 +37,12 @@ def load_scenario(name_or_path: str | os.PathLike | Scenario) -> Scenario:
             "random_scenario(rng, num_levels, duration), or pass scenario='random' to the env "
             "(which draws a new one with its np_random at every reset)"
         )
+    if text == "random-envelope":
+        raise ValueError(
+            "'random-envelope' is a generator, not a fixed scenario: call "
+            "envelope_scenario(rng, num_levels, duration), or pass scenario='random-envelope' "
+            "to the env (which draws a new one with its np_random at every reset)"
+        )
     path = Path(text)
     if not (path.suffix == ".json" or os.sep in text or "/" in text or path.exists()):
         raise ValueError(

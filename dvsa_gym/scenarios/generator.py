@@ -154,3 +154,147 @@ def random_scenario(
         disturbances=disturbances,
         description="Drawn by random_scenario (docs/scenarios.md).",
     )
+
+
+# ------------------------------------------------------------------ the operating envelope
+ENVELOPE_SCENARIO = "random-envelope"
+"""Name of the scenarios :func:`envelope_scenario` draws (a generator, like ``"random"``)."""
+GENERATORS = (RANDOM_SCENARIO, ENVELOPE_SCENARIO)
+"""Scenario names that are generators: a new scenario is drawn at every reset."""
+ENVELOPE_SINE_FREQUENCIES = (0.5, 60.0)
+"""Range of envelope sine frequencies [Hz] (log-uniform): the envelope asks for >= 50 Hz."""
+ENVELOPE_CHIRP_FREQUENCIES = (0.5, 100.0)
+"""Range of envelope chirp start and end frequencies [Hz] (log-uniform)."""
+ENVELOPE_KIND_PROBABILITIES = {"step": 0.3, "ramp": 0.2, "sine": 0.25, "chirp": 0.25}
+"""How often each reference kind is drawn by :func:`envelope_scenario`."""
+ENVELOPE_SMALLEST_STEP = 0.05
+"""Smallest |value| of an envelope step [Nm] (the sign is drawn separately)."""
+ENVELOPE_CORNER_FREQUENCY = 10.0
+"""f_c [Hz] of Eq. (S8): above it the largest sine or chirp amplitude falls as f_c / f."""
+ENVELOPE_REQUESTS = (0, 3)
+"""Fewest and most stiffness requests of an envelope scenario."""
+
+
+def envelope_amplitude_limit(frequency: float, offset: float) -> float:
+    """**(S8)** The largest sine or chirp amplitude of the envelope at frequency f [Hz] and
+    offset [Nm]: A_max = min(5 - |offset|, 2.5) * min(1, f_c / f), f_c =
+    :data:`ENVELOPE_CORNER_FREQUENCY`. Why 1/f: above f_c the motor has to drive the beam's
+    deflection at a rate that grows with f, and the lowest free resonance is 52 Hz (level 0,
+    docs/model.md M7); 0.5 Nm at 50 Hz, 0.25 Nm at 100 Hz."""
+    return min(RANDOM_TORQUE_LIMIT - abs(offset), 0.5 * RANDOM_TORQUE_LIMIT) * min(
+        1.0, ENVELOPE_CORNER_FREQUENCY / frequency
+    )
+
+
+def _envelope_segment(
+    rng: np.random.Generator, kind: str, t: float, length: float
+) -> ReferenceSegment:
+    limit = RANDOM_TORQUE_LIMIT
+    if kind == "step":
+        size = _log_uniform(rng, ENVELOPE_SMALLEST_STEP, limit)
+        return ReferenceSegment.step(t, float(size if rng.random() < 0.5 else -size))
+    if kind == "ramp":
+        duration = float(rng.uniform(0.2, 1.0) * length)
+        return ReferenceSegment.ramp(t, to=float(rng.uniform(-limit, limit)), duration=duration)
+    offset = float(rng.uniform(-0.6 * limit, 0.6 * limit))
+    if kind == "sine":
+        frequency = _log_uniform(rng, *ENVELOPE_SINE_FREQUENCIES)
+        amplitude = float(rng.uniform(0.1, 1.0) * envelope_amplitude_limit(frequency, offset))
+        return ReferenceSegment.sine(
+            t, amplitude, frequency, offset=offset, phase=float(rng.uniform(0.0, 2.0 * math.pi))
+        )
+    f0 = _log_uniform(rng, *ENVELOPE_CHIRP_FREQUENCIES)
+    f1 = _log_uniform(rng, *ENVELOPE_CHIRP_FREQUENCIES)
+    amplitude = float(rng.uniform(0.1, 1.0) * envelope_amplitude_limit(max(f0, f1), offset))
+    return ReferenceSegment.chirp(
+        t, amplitude, f0, f1, duration=float(rng.uniform(0.5, 1.0) * length), offset=offset
+    )
+
+
+def envelope_scenario(
+    rng: np.random.Generator, num_levels: int = NUM_PAPER_LEVELS, duration: float = 2.0
+) -> Scenario:
+    """Draw a scenario of the operating envelope (docs/envelope.md), using only ``rng``.
+
+    As :func:`random_scenario`, with these differences (each a module constant):
+
+    - steps: |value| log-uniform in [0.05, 5] Nm with a random sign (small steps are as likely
+      per decade as large ones);
+    - sines 0.5-60 Hz and chirps 0.5-100 Hz (log-uniform), amplitudes within Eq. (S8);
+    - kinds step/ramp/sine/chirp with probabilities 0.3/0.2/0.25/0.25;
+    - 0-3 stiffness requests at uniform times in [0.1, 0.9] ``duration`` (most of them come
+      while the joint is loaded, so the supervisor has to unload first).
+
+    Contact, its toggle and the disturbances are drawn as by :func:`random_scenario`. The plant
+    (J, B within +/- 40 %) and the sensors (ideal, realistic, noisy; with and without the
+    actuation delay) are not part of a scenario: they are the ``envelope-*`` non-ideality
+    presets (dvsa_gym/params.py).
+
+    Args:
+        rng: the only source of randomness.
+        num_levels: number of stiffness levels, >= 1.
+        duration: episode length [s], > 0.
+    """
+    if not isinstance(rng, np.random.Generator):
+        raise TypeError(f"rng must be a numpy.random.Generator, got {rng!r}")
+    num_levels = _integer("num_levels", num_levels)
+    if num_levels < 1:
+        raise ValueError(f"num_levels must be >= 1, got {num_levels}")
+    duration = _positive("duration", duration)
+
+    count = int(rng.integers(RANDOM_SEGMENTS[0], RANDOM_SEGMENTS[1] + 1))
+    shortest = min(RANDOM_SHORTEST_SEGMENT, duration / (2 * count))
+    lengths = shortest + rng.dirichlet(np.ones(count)) * (duration - count * shortest)
+    starts = np.concatenate([[0.0], np.cumsum(lengths)[:-1]])
+    kinds = rng.choice(
+        list(ENVELOPE_KIND_PROBABILITIES),
+        size=count,
+        p=list(ENVELOPE_KIND_PROBABILITIES.values()),
+    )
+    reference = tuple(
+        _envelope_segment(rng, str(kind), float(start), float(length))
+        for kind, start, length in zip(kinds, starts, lengths, strict=True)
+    )
+
+    initial_level = int(rng.integers(num_levels))
+    requests = []
+    if num_levels > 1:
+        low, high = ENVELOPE_REQUESTS
+        times = np.sort(rng.uniform(0.1, 0.9, size=int(rng.integers(low, high + 1)))) * duration
+        level = initial_level
+        for t in times:
+            level = int((level + rng.integers(1, num_levels)) % num_levels)
+            requests.append(StiffnessRequest(float(t), level))
+
+    initial_contact = bool(rng.random() < 0.5)
+    contact = ()
+    if rng.random() < 0.3:
+        contact = (ContactEvent(float(rng.uniform(0.2, 0.8) * duration), not initial_contact),)
+
+    disturbances = ()
+    if rng.random() >= 0.3:
+        sides = [("motor",), ("load",), ("motor", "load")][int(rng.integers(3))]
+        disturbances = tuple(_random_disturbance(rng, side, duration) for side in sides)
+
+    return Scenario(
+        name=ENVELOPE_SCENARIO,
+        duration=duration,
+        reference=reference,
+        stiffness=tuple(requests),
+        initial_level=initial_level,
+        contact=contact,
+        initial_contact=initial_contact,
+        disturbances=disturbances,
+        description="Drawn by envelope_scenario (docs/envelope.md).",
+    )
+
+
+def draw_scenario(
+    name: str, rng: np.random.Generator, num_levels: int = NUM_PAPER_LEVELS, duration: float = 2.0
+) -> Scenario:
+    """A scenario from the generator ``name`` (one of :data:`GENERATORS`)."""
+    if name == RANDOM_SCENARIO:
+        return random_scenario(rng, num_levels, duration)
+    if name == ENVELOPE_SCENARIO:
+        return envelope_scenario(rng, num_levels, duration)
+    raise ValueError(f"unknown scenario generator {name!r}; choose one of {list(GENERATORS)}")

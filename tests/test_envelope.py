@@ -1,0 +1,137 @@
+"""The operating envelope (docs/envelope.md): its generator covers every family, its training
+envs mix the sensor settings, and the three suites (training, validation, test) share no seed
+and no case."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+import train
+from agents.evaluation import suites
+from agents.evaluation.cases import resolve_scenario
+from agents.residual import ResidualConfig
+from agents.residual.run import VALIDATION_SEED
+from agents.residual.vec_env import MixedVecEnv, training_vec_env
+from dvsa_gym.params import ENVELOPE_SENSOR_PRESETS, nonidealities_preset
+from dvsa_gym.scenarios import SCENARIOS, ScenarioBatch, envelope_scenario, load_scenario
+from dvsa_gym.scenarios.generator import envelope_amplitude_limit
+
+NUM_LEVELS = 4
+TRAINING_SEEDS = range(5)
+"""The five seeds of benchmarks/seeds.py; training row i of seed s is seeded with s + i."""
+
+
+def _sample(count: int = 200):
+    rng = np.random.default_rng(14)
+    return [envelope_scenario(rng, NUM_LEVELS, 2.0) for _ in range(count)]
+
+
+def test_envelope_sample_contains_every_family_of_the_envelope():
+    kinds, signs, levels, sides = set(), set(), set(), set()
+    contact = loaded_switch = high_sine = high_chirp = False
+    for scenario in _sample():
+        scenario.validate_levels(NUM_LEVELS)
+        levels.add(scenario.initial_level)
+        levels |= {request.level for request in scenario.stiffness}
+        for segment in scenario.reference:
+            kinds.add(segment.kind)
+            if segment.kind == "step":
+                signs.add(np.sign(segment.value))
+            if segment.kind == "sine" and segment.frequency >= 50.0:
+                high_sine = True
+            if segment.kind == "chirp" and max(segment.f0, segment.f1) >= 50.0:
+                high_chirp = True
+        contact |= scenario.initial_contact or bool(scenario.contact)
+        sides |= {d.side for d in scenario.disturbances}
+        for request in scenario.stiffness:  # requested while the reference asks for torque
+            loaded_switch |= abs(_reference(scenario, np.array([request.t]))[0]) > 0.5
+    assert kinds == {"step", "ramp", "sine", "chirp"}
+    assert signs == {-1.0, 1.0}
+    assert levels == set(range(NUM_LEVELS))
+    assert contact and sides == {"motor", "load"}
+    assert high_sine and high_chirp and loaded_switch
+
+
+def _reference(scenario, t: np.ndarray) -> np.ndarray:
+    """r(t) of one scenario at the times ``t`` (Eq. S5, through ScenarioBatch)."""
+    return ScenarioBatch([scenario]).reference(t[None, :])[0]
+
+
+def test_envelope_references_stay_within_the_torque_bound_and_eq_s8():
+    for scenario in _sample(100):
+        t = np.linspace(0.0, scenario.duration, 4001)
+        r = _reference(scenario, t)
+        assert np.abs(r).max() <= 5.0 + 1e-9
+        for segment in scenario.reference:
+            if segment.kind in ("sine", "chirp"):
+                f = segment.frequency if segment.kind == "sine" else max(segment.f0, segment.f1)
+                assert segment.amplitude <= envelope_amplitude_limit(f, segment.offset) + 1e-12
+
+
+def test_envelope_generator_is_seeded_and_a_generator_not_a_scenario():
+    first = envelope_scenario(np.random.default_rng(3))
+    assert envelope_scenario(np.random.default_rng(3)) == first
+    with pytest.raises(ValueError, match="envelope_scenario"):
+        load_scenario("random-envelope")
+    with pytest.raises(TypeError, match="Generator"):
+        envelope_scenario(np.random.RandomState(0))
+
+
+def test_envelope_training_envs_cover_ideal_and_realistic_sensors():
+    config = ResidualConfig(scenario="random-envelope", nonidealities="envelope")
+    env = training_vec_env(config, 8, seed=0)
+    assert isinstance(env, MixedVecEnv) and env.num_envs == 8
+    presets = [block.engine.config.nonidealities for block in env.blocks]
+    assert presets == list(ENVELOPE_SENSOR_PRESETS)
+    sensors = [block.engine.task.nonidealities for block in env.blocks]
+    assert any(s.deflection_noise_std == 0 and not s.actuation_delay for s in sensors)
+    assert any(s == nonidealities_preset("envelope") for s in sensors)
+    assert all(s.param_randomization == pytest.approx(0.4) for s in sensors)
+    obs = env.reset()
+    assert obs.shape == (8, env.observation_space.shape[0])
+    obs, reward, done, infos = env.step(np.zeros((8, 1)))
+    assert obs.shape[0] == reward.shape[0] == done.shape[0] == len(infos) == 8
+    assert isinstance(training_vec_env(ResidualConfig(), 3, seed=0), type(env.blocks[0]))
+
+
+def _case_keys(cases):
+    """What makes a case the same case: its scenario, plant and non-idealities."""
+    return {(repr(resolve_scenario(c).to_dict()), c.plant, repr(c.nonidealities)) for c in cases}
+
+
+def test_training_validation_and_test_suites_share_no_seed_and_no_case():
+    test, validation = suites.suite("test"), suites.suite("validation")
+    test_seeds = {s for case in test for s in case.seeds}
+    validation_seeds = {s for case in validation for s in case.seeds}
+    n_envs, episodes = train.DEFAULTS["n_envs"], train.DEFAULTS["validation_episodes"]
+    training_seeds = {s + i for s in TRAINING_SEEDS for i in range(n_envs)}
+    validation_episode_seeds = {VALIDATION_SEED + i for i in range(episodes)}
+    assert not test_seeds & validation_seeds
+    assert not test_seeds & training_seeds and not test_seeds & validation_episode_seeds
+    assert not validation_seeds & training_seeds
+    assert not test_seeds & {s for case in suites.suite("benchmark") for s in case.seeds}
+    assert not _case_keys(test) & _case_keys(validation)
+    names = {case.scenario_name for case in test}
+    assert all(name.startswith("test-") for name in names)
+    assert not names & set(SCENARIOS)  # sealed: not reachable by name from the env
+
+
+def test_test_suite_has_every_envelope_family_with_ideal_and_realistic_sensors():
+    test = suites.suite("test")
+    assert [f for f in dict.fromkeys(c.family for c in test)] == list(suites.TEST_FAMILIES)
+    labels = {c.nonidealities_label for c in test}
+    assert {"ideal", "realistic"} <= labels
+    factors = {
+        round(getattr(c.plant, f) / getattr(suites.NOMINAL, f), 3)
+        for c in test
+        for f in suites.MISMATCH_FIELDS.values()
+    }
+    assert {0.6, 1.4} <= factors
+    frequencies = [
+        max(s.f0, s.f1) if s.kind == "chirp" else s.frequency
+        for c in test
+        for s in resolve_scenario(c).reference
+        if s.kind in ("sine", "chirp")
+    ]
+    assert max(frequencies) >= 50.0
