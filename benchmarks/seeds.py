@@ -129,9 +129,11 @@ def main(argv: list[str] | None = None) -> int:
                 for s in args.seeds
             }
             print(f"training seeds {args.seeds} in {args.jobs} processes; logs in {out}/seed-*/")
-            reference = classical_reference(args.suite)  # meanwhile, in this process
-            write_json(out / "reference.json", reference)
-            print(f"classical reference on {args.suite!r}: {reference['wall_time_s']:.0f} s")
+            reference = _stored_reference(out / "reference.json", args.suite)
+            if reference is None:
+                reference = classical_reference(args.suite)  # meanwhile, in this process
+                write_json(out / "reference.json", reference)
+                print(f"classical reference on {args.suite!r}: {reference['wall_time_s']:.0f} s")
             for future in concurrent.futures.as_completed(futures):
                 result = future.result()
                 write_json(Path(result["out"]) / "result.json", result)
@@ -149,6 +151,24 @@ def main(argv: list[str] | None = None) -> int:
     print(paths["markdown"].read_text(encoding="utf-8"))
     print("written: " + ", ".join(str(p) for p in paths.values()))
     return 0 if all(r["status"] == "finished" for r in results) else 1
+
+
+def _stored_reference(path: Path, suite_name: str) -> dict | None:
+    """The classical reference of an earlier run in the same folder, if it is of the same
+    suite with the same cases (the controllers are deterministic for given seeds)."""
+    import json
+
+    from agents.evaluation.suites import suite
+
+    if not path.is_file():
+        return None
+    stored = json.loads(path.read_text(encoding="utf-8"))
+    if stored.get("suite") != suite_name or stored.get("cases") != [
+        c.name for c in suite(suite_name)
+    ]:
+        return None
+    print(f"classical reference: reusing {path}")
+    return stored
 
 
 def _base(results: list[dict]) -> str:

@@ -168,9 +168,10 @@ def validation_scores(options: dict[str, Any], name: str) -> dict[str, Any]:
 def classical_reference(suite_name: str, names: Sequence[str] | None = None) -> dict[str, Any]:
     """Every classical controller alone on the suite, once (they do not depend on the seed).
 
-    Returns JSON values: ``suite``; ``controllers``: name -> ``family_iae``, ``mean_iae`` and
-    ``episodes``; ``best``: family -> ``{"controller", "iae"}``, the lowest family IAE of any
-    of them, and under :data:`MEAN` the lowest mean IAE over all episodes; ``wall_time_s``.
+    Returns JSON values: ``suite``, ``cases`` (their names); ``controllers``: name ->
+    ``family_iae``, ``mean_iae`` and ``episodes``; ``best``: family ->
+    ``{"controller", "iae"}``, the lowest family IAE of any of them, and under :data:`MEAN`
+    the lowest mean IAE over all episodes; ``wall_time_s``.
     """
     from agents.classical import CONTROLLER_NAMES, make_controller
 
@@ -194,6 +195,7 @@ def classical_reference(suite_name: str, names: Sequence[str] | None = None) -> 
     best[MEAN] = {"controller": name, "iae": controllers[name]["mean_iae"]}
     return {
         "suite": suite_name,
+        "cases": [case.name for case in suite(suite_name)],
         "controllers": controllers,
         "best": best,
         "wall_time_s": round(time.perf_counter() - start, 1),
