@@ -7,10 +7,11 @@
 The agent's action is added to the base controller's motor command (agents/residual/,
 Eq. RL1) and decided every ``--decision-period`` seconds; training uses seeded ``random``
 scenarios with per-episode ±30 % parameter randomization and the realistic non-idealities on
-(the ``training`` preset). A fixed validation suite (other seeds) feeds ``EvalCallback``, which
-keeps the best model; control metrics go to TensorBoard next to the reward. Every file is
-written atomically, and every model zip carries a record binding it to its task
-(docs/residual.md, "Model files"); Ctrl-C or SIGTERM leaves a loadable ``checkpoint.zip`` that
+(the ``training`` preset); ``--scenario random-envelope --nonidealities envelope`` trains on
+the operating envelope instead (docs/envelope.md). A fixed validation suite (other seeds) feeds
+``EvalCallback``, which keeps the best model; control metrics go to TensorBoard next to the
+reward. Every file is written atomically, and every model zip carries a record binding it to its
+task (docs/residual.md, "Model files"); Ctrl-C or SIGTERM leaves a loadable ``checkpoint.zip`` that
 ``--resume`` continues, and a failed or refused resume writes nothing.
 
 Resuming trusts the file: ``--resume`` loads the checkpoint with stable-baselines3's full

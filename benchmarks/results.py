@@ -286,6 +286,15 @@ def learning_curves(path: Path) -> str:
     return "\n".join(f"- {n}" for n in notes)
 
 
+SEEDS_SECTION = RECORDS / "seeds.md"
+"""The five-seed section, written by ``benchmarks/seeds.py --docs`` (it reruns no training)."""
+
+
+def seeds_section() -> str:
+    """The stored five-seed section of the page (empty before benchmarks/seeds.py --docs)."""
+    return "\n" + SEEDS_SECTION.read_text(encoding="utf-8") if SEEDS_SECTION.is_file() else ""
+
+
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--quick", action="store_true", help="one seed per case (smoke run)")
@@ -411,7 +420,7 @@ controller.
 ![learning curve](figures/learning_curve.png)
 
 {curves}
-"""
+{seeds_section()}"""
     atomic_write_text(DOCS / "results.md", text)
     print(f"wrote docs/results.md in {minutes:.1f} min")
 

@@ -32,6 +32,7 @@ from agents.evaluation.suites import suite_names  # noqa: E402
 from agents.residual.seeds import (  # noqa: E402
     aggregate,
     classical_reference,
+    markdown,
     train_seed,
     validation_scores,
     write_aggregate,
@@ -62,6 +63,12 @@ def parse_args(argv: list[str] | None) -> tuple[argparse.Namespace, list[str]]:
     )
     parser.add_argument(
         "--out", default="models/seeds", help="folder of the runs and tables (default models/seeds)"
+    )
+    parser.add_argument(
+        "--docs",
+        action="store_true",
+        help="also write the aggregate as the section 'Five seeds' of docs/results.md "
+        "(docs/results/seeds.md, .json, docs/figures/seeds.png)",
     )
     parser.add_argument(
         "--aggregate-only",
@@ -150,7 +157,44 @@ def main(argv: list[str] | None = None) -> int:
     paths = write_aggregate(table, out)
     print(paths["markdown"].read_text(encoding="utf-8"))
     print("written: " + ", ".join(str(p) for p in paths.values()))
+    if args.docs:
+        write_docs(table, paths)
     return 0 if all(r["status"] == "finished" for r in results) else 1
+
+
+SECTION_TITLE = "## Five seeds on the envelope (suite `test`)"
+
+
+def write_docs(table: dict, paths: dict) -> None:
+    """The aggregate as the last section of docs/results.md (and its JSON and figure beside
+    the page's other records), every file atomically."""
+    import shutil
+
+    from dvsa_gym.files import atomic_write, atomic_write_text
+
+    docs = ROOT / "docs"
+    atomic_write(docs / "figures" / "seeds.png", lambda t: shutil.copyfile(paths["figure"], t))
+    write_json(docs / "results" / "seeds.json", table)
+    section = "\n".join(
+        [
+            SECTION_TITLE,
+            "",
+            f"`{table['command']}` (written by `benchmarks/seeds.py --docs`; every model of it",
+            "chosen by the suite `validation`, scored once on the sealed suite `test`,",
+            "docs/envelope.md).",
+            "",
+            markdown(table),
+            "![five seeds](figures/seeds.png)",
+            "",
+        ]
+    )
+    atomic_write_text(docs / "results" / "seeds.md", section)
+    page = docs / "results.md"
+    text = page.read_text(encoding="utf-8")
+    start = text.find(SECTION_TITLE)
+    text = (text if start < 0 else text[:start]).rstrip("\n") + "\n\n" + section
+    atomic_write_text(page, text)
+    print(f"wrote the section {SECTION_TITLE!r} of {page}")
 
 
 def _stored_reference(path: Path, suite_name: str) -> dict | None:
