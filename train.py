@@ -28,6 +28,7 @@ import sys
 from pathlib import Path
 from typing import Any
 
+from agents.residual.config import BASES
 from agents.residual.run import build_model, residual_config, run
 from dvsa_gym.scenarios import GENERATORS as SCENARIO_GENERATORS
 
@@ -109,7 +110,7 @@ def parse_args(argv: list[str] | None = None) -> dict[str, Any]:
     add("--algo", choices=["ppo", "sac"], help=f"RL algorithm (default {DEFAULTS['algo']})")
     add(
         "--base",
-        choices=["drc-i", "drc", "gs", "pid", "none"],
+        choices=list(BASES),
         help=f"base controller; 'none' is pure RL (default {DEFAULTS['base']})",
     )
     add(

@@ -286,13 +286,10 @@ def learning_curves(path: Path) -> str:
     return "\n".join(f"- {n}" for n in notes)
 
 
-SEEDS_SECTION = RECORDS / "seeds.md"
-"""The five-seed section, written by ``benchmarks/seeds.py --docs`` (it reruns no training)."""
-
-
 def seeds_section() -> str:
-    """The stored five-seed section of the page (empty before benchmarks/seeds.py --docs)."""
-    return "\n" + SEEDS_SECTION.read_text(encoding="utf-8") if SEEDS_SECTION.is_file() else ""
+    """The stored five-seed sections of the page, one per base (docs/results/seeds-*.md,
+    written by ``benchmarks/seeds.py --docs``, which this script does not rerun)."""
+    return "".join("\n" + p.read_text(encoding="utf-8") for p in sorted(RECORDS.glob("seeds-*.md")))
 
 
 def main() -> None:

@@ -153,48 +153,57 @@ def main(argv: list[str] | None = None) -> int:
         print(f"all seeds in {(time.perf_counter() - start) / 60:.1f} min")
     results.sort(key=lambda r: r["seed"])
     table = aggregate(results, reference, base="drc-i" if not results else _base(results))
+    if args.aggregate_only and (out / "seeds.json").is_file():  # the command that trained them
+        command = json.loads((out / "seeds.json").read_text(encoding="utf-8"))["command"]
     table["command"] = command
     paths = write_aggregate(table, out)
     print(paths["markdown"].read_text(encoding="utf-8"))
     print("written: " + ", ".join(str(p) for p in paths.values()))
     if args.docs:
-        write_docs(table, paths)
+        write_docs(table, paths, results[0].get("base", "drc-i") if results else "drc-i")
     return 0 if all(r["status"] == "finished" for r in results) else 1
 
 
-SECTION_TITLE = "## Five seeds on the envelope (suite `test`)"
+SECTION_TITLE = "## Five seeds on the envelope (suite `test`, base `{base}`)"
+"""One section of docs/results.md per base controller of the residual."""
 
 
-def write_docs(table: dict, paths: dict) -> None:
-    """The aggregate as the last section of docs/results.md (and its JSON and figure beside
+def write_docs(table: dict, paths: dict, base: str) -> None:
+    """The aggregate as a section of docs/results.md (the one of the same base is replaced,
+    others stay; docs/results/seeds-<base>.md, .json and docs/figures/seeds-<base>.png beside
     the page's other records), every file atomically."""
     import shutil
 
     from dvsa_gym.files import atomic_write, atomic_write_text
 
     docs = ROOT / "docs"
-    atomic_write(docs / "figures" / "seeds.png", lambda t: shutil.copyfile(paths["figure"], t))
-    write_json(docs / "results" / "seeds.json", table)
+    title = SECTION_TITLE.format(base=base)
+    figure = f"figures/seeds-{base}.png"
+    atomic_write(docs / figure, lambda t: shutil.copyfile(paths["figure"], t))
+    write_json(docs / "results" / f"seeds-{base}.json", table)
     section = "\n".join(
         [
-            SECTION_TITLE,
+            title,
             "",
-            f"`{table['command']}` (written by `benchmarks/seeds.py --docs`; every model of it",
+            f"`{table['command']}` (written by `benchmarks/seeds.py --docs`; each seed's model",
             "chosen by the suite `validation`, scored once on the sealed suite `test`,",
             "docs/envelope.md).",
             "",
             markdown(table),
-            "![five seeds](figures/seeds.png)",
+            f"![five seeds, base {base}]({figure})",
             "",
         ]
     )
-    atomic_write_text(docs / "results" / "seeds.md", section)
+    atomic_write_text(docs / "results" / f"seeds-{base}.md", section)
     page = docs / "results.md"
     text = page.read_text(encoding="utf-8")
-    start = text.find(SECTION_TITLE)
-    text = (text if start < 0 else text[:start]).rstrip("\n") + "\n\n" + section
+    begin = text.find(title)
+    if begin >= 0:  # replace this base's section, up to the next section or the end
+        after = text.find("\n## ", begin + len(title))
+        text = text[:begin] + (text[after + 1 :] if after >= 0 else "")
+    text = text.rstrip("\n") + "\n\n" + section
     atomic_write_text(page, text)
-    print(f"wrote the section {SECTION_TITLE!r} of {page}")
+    print(f"wrote the section {title!r} of {page}")
 
 
 def _stored_reference(path: Path, suite_name: str) -> dict | None:

@@ -254,7 +254,9 @@ def aggregate(
     base_episodes = reference["controllers"][base]["episodes"]
     base_counts = _counts(base_episodes)
     rows = []
+    base_scores = reference["controllers"][base]
     for family, best in reference["best"].items():
+        base_iae = base_scores["mean_iae"] if family == MEAN else base_scores["family_iae"][family]
         ratios = {
             r["seed"]: (r["mean_iae"] if family == MEAN else r["family_iae"][family]) / best["iae"]
             for r in finished
@@ -263,6 +265,7 @@ def aggregate(
             "family": family,
             "best_classical": best["controller"],
             "best_classical_iae": best["iae"],
+            "base_ratio": base_iae / best["iae"],
             "ratios": {str(seed): ratio for seed, ratio in ratios.items()},
             "iqm": None,
             "ci": None,
@@ -341,9 +344,9 @@ def markdown(table: Mapping[str, Any]) -> str:
         f"{table['floors']['iqm']}, worst seed ≤ {table['floors']['worst_seed']}, mean over "
         f"all cases IQM ≤ {table['floors']['mean_iqm']}.",
         "",
-        "| family | best classical | its IAE [mNm s] | IQM | 95 % CI | worst seed (ratio) "
-        "| per seed | IQM floor | worst floor |",
-        "|---|---|---|---|---|---|---|---|---|",
+        f"| family | best classical | its IAE [mNm s] | base `{table['base']}` alone | IQM "
+        "| 95 % CI | worst seed (ratio) | per seed | IQM floor | worst floor |",
+        "|---|---|---|---|---|---|---|---|---|---|",
     ]
     for row in table["rows"]:
         ci = "—" if row["ci"] is None else f"[{row['ci'][0]:.3f}, {row['ci'][1]:.3f}]"
@@ -353,7 +356,7 @@ def markdown(table: Mapping[str, Any]) -> str:
         per_seed = ", ".join(f"{s}: {v:.3f}" for s, v in row["ratios"].items()) or "—"
         lines.append(
             f"| {row['family']} | `{row['best_classical']}` "
-            f"| {1e3 * row['best_classical_iae']:.2f} "
+            f"| {1e3 * row['best_classical_iae']:.2f} | {_fmt(row.get('base_ratio'))} "
             f"| {_fmt(row['iqm'])} | {ci} | {worst} | {per_seed} "
             f"| {_fmt(row.get('meets_iqm_floor'))} | {_fmt(row.get('meets_worst_floor'))} |"
         )
@@ -408,12 +411,20 @@ def plot(table: Mapping[str, Any], path: str | os.PathLike) -> None:
             capsize=4,
             zorder=4,
         )
+    axes.scatter(
+        x,
+        [row.get("base_ratio", np.nan) for row in rows],
+        marker="x",
+        color="tab:orange",
+        zorder=5,
+        label=f"base {table['base']} alone",
+    )
     axes.axhline(table["floors"]["iqm"], color="tab:green", lw=1, label="IQM floor")
     axes.axhline(table["floors"]["worst_seed"], color="tab:red", lw=1, ls="--", label="worst floor")
     axes.set_xticks(x, [row["family"] for row in rows], rotation=45, ha="right")
     axes.set_yscale("log")
     axes.set_ylabel("IAE / best classical IAE")
-    axes.set_title(f"suite {table['suite']}: seeds (dots), IQM and 95 % CI (blue)")
+    axes.set_title(f"suite {table['suite']}: seeds (dots), their IQM and 95 % CI (blue)")
     axes.legend(loc="best", fontsize=8)
     figure.tight_layout()
     atomic_write(path, lambda temporary: figure.savefig(temporary, dpi=130))
