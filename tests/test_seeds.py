@@ -49,7 +49,13 @@ def test_aggregate_divides_by_the_best_classical_per_family_and_names_the_worst_
     }
     reference = {
         "suite": "x",
-        "controllers": {"drc-i": {"episodes": [dict(episode, family="step", iae=2.0)]}},
+        "controllers": {
+            "drc-i": {
+                "family_iae": {"step": 3.0},
+                "mean_iae": 3.0,
+                "episodes": [dict(episode, family="step", iae=3.0)],
+            }
+        },
         "best": {"step": {"controller": "gs", "iae": 2.0}, MEAN: {"controller": "gs", "iae": 4.0}},
     }
     results = [
@@ -66,6 +72,7 @@ def test_aggregate_divides_by_the_best_classical_per_family_and_names_the_worst_
     table = aggregate(results, reference)
     step, mean = table["rows"]
     assert step["ratios"] == {"0": 0.5, "1": 1.5, "2": 1.0}
+    assert step["base_ratio"] == pytest.approx(1.5)  # the base alone, on the same scale
     assert step["worst_seed"] == 1 and step["worst_ratio"] == pytest.approx(1.5)
     assert step["meets_worst_floor"] is False
     assert mean["family"] == MEAN and mean["iqm"] == pytest.approx(0.5)
