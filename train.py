@@ -7,10 +7,11 @@
 The agent's action is added to the base controller's motor command (agents/residual/,
 Eq. RL1) and decided every ``--decision-period`` seconds; training uses seeded ``random``
 scenarios with per-episode ±30 % parameter randomization and the realistic non-idealities on
-(the ``training`` preset). A fixed validation suite (other seeds) feeds ``EvalCallback``, which
-keeps the best model; control metrics go to TensorBoard next to the reward. Every file is
-written atomically, and every model zip carries a record binding it to its task
-(docs/residual.md, "Model files"); Ctrl-C or SIGTERM leaves a loadable ``checkpoint.zip`` that
+(the ``training`` preset); ``--scenario random-envelope --nonidealities envelope`` trains on
+the operating envelope instead (docs/envelope.md). A fixed validation suite (other seeds) feeds
+``EvalCallback``, which keeps the best model; control metrics go to TensorBoard next to the
+reward. Every file is written atomically, and every model zip carries a record binding it to its
+task (docs/residual.md, "Model files"); Ctrl-C or SIGTERM leaves a loadable ``checkpoint.zip`` that
 ``--resume`` continues, and a failed or refused resume writes nothing.
 
 Resuming trusts the file: ``--resume`` loads the checkpoint with stable-baselines3's full
@@ -27,7 +28,13 @@ import sys
 from pathlib import Path
 from typing import Any
 
+from agents.residual.config import BASES
 from agents.residual.run import build_model, residual_config, run
+from dvsa_gym.scenarios import GENERATORS as SCENARIO_GENERATORS
+
+TRAINING_NONIDEALITIES = ("training", "envelope")
+"""Values of ``--nonidealities``: a preset of dvsa_gym/params.py, or a mix of them
+(agents/residual/vec_env.py, ``MIXED_NONIDEALITIES``)."""
 
 __all__ = ["DEFAULTS", "build_model", "main", "parse_args", "residual_config", "run"]
 
@@ -49,6 +56,8 @@ DEFAULTS: dict[str, Any] = {
     "critic_warmup": 50_000,
     "checkpoint_freq": 500_000,
     "random_duration": 2.0,
+    "scenario": "random",
+    "nonidealities": "training",
     "n_steps": 128,
     "batch_size": 1024,
     "n_epochs": 5,
@@ -101,7 +110,7 @@ def parse_args(argv: list[str] | None = None) -> dict[str, Any]:
     add("--algo", choices=["ppo", "sac"], help=f"RL algorithm (default {DEFAULTS['algo']})")
     add(
         "--base",
-        choices=["drc-i", "drc", "gs", "pid", "none"],
+        choices=list(BASES),
         help=f"base controller; 'none' is pure RL (default {DEFAULTS['base']})",
     )
     add(
@@ -185,6 +194,19 @@ def parse_args(argv: list[str] | None = None) -> dict[str, Any]:
         "--random-duration",
         type=POSITIVE_FLOAT,
         help=f"length of each random training scenario [s] (default {DEFAULTS['random_duration']})",
+    )
+    add(
+        "--scenario",
+        choices=list(SCENARIO_GENERATORS),
+        help="training scenario generator: 'random' (docs/scenarios.md) or 'random-envelope', "
+        f"the operating envelope (docs/envelope.md) (default {DEFAULTS['scenario']})",
+    )
+    add(
+        "--nonidealities",
+        choices=list(TRAINING_NONIDEALITIES),
+        help="training non-idealities: 'training' (realistic, J and B within +/-30 %%) or "
+        "'envelope' (J and B within +/-40 %%, the envs split over ideal, realistic, noisy and "
+        f"undelayed sensors; docs/envelope.md) (default {DEFAULTS['nonidealities']})",
     )
     add(
         "--n-steps",

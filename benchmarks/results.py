@@ -286,6 +286,12 @@ def learning_curves(path: Path) -> str:
     return "\n".join(f"- {n}" for n in notes)
 
 
+def seeds_section() -> str:
+    """The stored five-seed sections of the page, one per base (docs/results/seeds-*.md,
+    written by ``benchmarks/seeds.py --docs``, which this script does not rerun)."""
+    return "".join("\n" + p.read_text(encoding="utf-8") for p in sorted(RECORDS.glob("seeds-*.md")))
+
+
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--quick", action="store_true", help="one seed per case (smoke run)")
@@ -411,7 +417,7 @@ controller.
 ![learning curve](figures/learning_curve.png)
 
 {curves}
-"""
+{seeds_section()}"""
     atomic_write_text(DOCS / "results.md", text)
     print(f"wrote docs/results.md in {minutes:.1f} min")
 
