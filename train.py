@@ -3,6 +3,7 @@
     python train.py                       # the documented default run -> models/residual
     python train.py --base none --out models/pure-rl      # pure RL on the same task
     python train.py --resume models/residual/checkpoint.zip
+    python train.py --seeds 0 1 2 3 4 --ray               # five seeds on Ray (docs/distributed.md)
 
 The agent's action is added to the base controller's motor command (agents/residual/,
 Eq. RL1) and decided every ``--decision-period`` seconds; training uses seeded ``random``
@@ -98,8 +99,31 @@ RESUME_HELP = (
 )
 
 
+def _ray_flags() -> argparse.ArgumentParser:
+    """The flags that hand the run to Ray (agents/residual/sweep.py) instead of training here."""
+    parser = argparse.ArgumentParser(add_help=False)
+    group = parser.add_argument_group(
+        'several seeds on Ray (pip install -e ".[ray]"; docs/distributed.md)'
+    )
+    group.add_argument("--seeds", type=int, nargs="+", help="training seeds, one Ray trial each")
+    group.add_argument(
+        "--ray", action="store_true", help="run the seeds on Ray (a local instance by default)"
+    )
+    group.add_argument(
+        "--ray-address", metavar="ADDRESS", help="Ray cluster (default RAY_ADDRESS, else local)"
+    )
+    group.add_argument(
+        "--suite", default="test", help="with --ray: suite the kept models are scored on (test)"
+    )
+    return parser
+
+
+RAY_FLAGS = _ray_flags()
+
+
 def parse_args(argv: list[str] | None = None) -> dict[str, Any]:
     parser = argparse.ArgumentParser(
+        parents=[RAY_FLAGS],
         description=__doc__.split("\n\n")[0],
         epilog=__doc__.split("\n\n")[-1],
         formatter_class=argparse.RawDescriptionHelpFormatter,
@@ -311,9 +335,49 @@ def parse_args(argv: list[str] | None = None) -> dict[str, Any]:
 
 
 def main(argv: list[str] | None = None) -> int:
+    ray, rest = RAY_FLAGS.parse_known_args(argv)
+    if ray.seeds is not None or ray.ray:
+        return _main_on_ray(ray, rest, argv)
     options = parse_args(argv)
     command = " ".join(["python", "train.py", *(argv if argv is not None else sys.argv[1:])])
     return run(options, command)
+
+
+def _main_on_ray(ray: argparse.Namespace, rest: list[str], argv: list[str] | None) -> int:
+    """``--seeds ... --ray``: every seed a Ray trial into ``<out>/seed-<s>`` (default
+    models/seeds), then the per-family IQM table (agents/residual/sweep.py, run_seeds)."""
+    from agents.residual.ray_runner import RayMissing, import_ray
+
+    if not ray.ray:
+        print(
+            "error: --seeds runs on Ray: add --ray (benchmarks/seeds.py runs seeds as local "
+            "processes)",
+            file=sys.stderr,
+        )
+        return 2
+    try:
+        import_ray()
+    except RayMissing as error:
+        print(f"error: {error}", file=sys.stderr)
+        return 2
+    from agents.evaluation.suites import suite_names
+    from agents.residual.sweep import run_seeds
+
+    options = parse_args(rest)
+    seeds = ray.seeds if ray.seeds is not None else [options["seed"]]
+    if len(set(seeds)) != len(seeds) or min(seeds) < 0 or ray.suite not in suite_names():
+        print(
+            f"error: --seeds must be distinct integers >= 0 (got {seeds}) and --suite one of "
+            f"{suite_names()} (got {ray.suite!r})",
+            file=sys.stderr,
+        )
+        return 2
+    if options["resume"]:
+        print("error: --resume is not supported with --ray", file=sys.stderr)
+        return 2
+    out = options["out"] if "out" in options["given"] else "models/seeds"
+    command = " ".join(["python", "train.py", *(argv if argv is not None else sys.argv[1:])])
+    return run_seeds(options, seeds, out, ray.suite, command, address=ray.ray_address)
 
 
 if __name__ == "__main__":
