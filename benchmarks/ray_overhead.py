@@ -1,12 +1,14 @@
 """What Ray costs locally: the same seeds, at the same per-seed budget, as plain parallel
 processes (benchmarks/seeds.py) and through a local Ray instance (benchmarks/sweep.py), and one
 seed alone, back to back, each command timed end to end as a user runs it (Python start-up,
-imports, Ray's start and stop, the classical reference, the tables) (docs/distributed.md).
+imports, Ray's start and stop, the classical reference, the tables) (docs/distributed.md). The
+plain processes run twice: as benchmarks/seeds.py runs them, and with one BLAS thread in its
+driver as well (``ONE_THREAD``), the thread counts Ray's trials get.
 
     python benchmarks/ray_overhead.py                           # 2 seeds, 3 repeats
     python benchmarks/ray_overhead.py --repeats 1 --timesteps 65536 --out runs/ray-overhead
 
-The order of the three commands turns round from one repeat to the next, so a drift of the
+The order of the commands turns round from one repeat to the next, so a drift of the
 machine's load does not fall on one of them only; ``uptime``'s load average is recorded before
 and after each. Writes ``overhead.md`` and ``overhead.json`` in --out.
 """
@@ -47,23 +49,40 @@ def load() -> list[float]:
     return [round(value, 2) for value in os.getloadavg()]
 
 
-def timed(command: list[str], log: Path) -> float:
-    """Wall time [s] of ``command``; its output in ``log``; a failure stops the benchmark."""
+ONE_THREAD = {name: "1" for name in ("OMP_NUM_THREADS", "MKL_NUM_THREADS", "OPENBLAS_NUM_THREADS")}
+"""The environment of the "1 thread" variant: benchmarks/seeds.py sets OMP_NUM_THREADS only for
+its workers, after its own NumPy is loaded; here the driver (which computes the classical
+reference meanwhile) starts with one BLAS thread too, as Ray's trials do (ray_runner)."""
+
+
+def timed(command: list[str], log: Path, env: dict[str, str] | None = None) -> float:
+    """Wall time [s] of ``command`` (with ``env`` added to the environment); its output in
+    ``log``; a failure stops the benchmark."""
     start = time.perf_counter()
     with open(log, "w", encoding="utf-8") as stream:
-        code = subprocess.call(command, cwd=ROOT, stdout=stream, stderr=subprocess.STDOUT)
+        code = subprocess.call(
+            command,
+            cwd=ROOT,
+            stdout=stream,
+            stderr=subprocess.STDOUT,
+            env={**os.environ, **(env or {})},
+        )
     wall = time.perf_counter() - start
     if code != 0:
         raise SystemExit(f"{' '.join(command)} exited {code}; see {log}")
     return wall
 
 
-def seed_walls(folder: Path) -> dict[str, float]:
-    """Each seed's own wall time [s] (training and scoring, result.json)."""
-    return {
-        p.parent.name: json.loads(p.read_text(encoding="utf-8"))["wall_time_s"]
-        for p in sorted(folder.glob("seed-*/result.json"))
-    }
+def seed_times(folder: Path) -> dict[str, dict[str, float | None]]:
+    """Each seed's own wall time [s] (training and scoring), its training wall time and, for a
+    Ray trial, the CPU time of its worker process [s] (result.json)."""
+    times = {}
+    for path in sorted(folder.glob("seed-*/result.json")):
+        result = json.loads(path.read_text(encoding="utf-8"))
+        times[path.parent.name] = {
+            key: result.get(key) for key in ("wall_time_s", "train_wall_time_s", "cpu_s")
+        }
+    return times
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -86,6 +105,9 @@ def main(argv: list[str] | None = None) -> int:
                                      "1", "--suite", args.suite, "--out", str(d), "--", *flags],
         "plain processes": lambda d: [python, "benchmarks/seeds.py", "--seeds", *seeds, "--jobs",
                                       jobs, "--suite", args.suite, "--out", str(d), "--", *flags],
+        "plain processes, 1 thread": lambda d: [python, "benchmarks/seeds.py", "--seeds",
+                                      *seeds, "--jobs", jobs, "--suite", args.suite, "--out",
+                                      str(d), "--", *flags],
         "ray": lambda d: [python, "benchmarks/sweep.py", "--seeds", *seeds, "--suite", args.suite,
                           "--out", str(d), "--", *flags],
     }  # fmt: skip
@@ -94,25 +116,40 @@ def main(argv: list[str] | None = None) -> int:
     for repeat in range(args.repeats):
         order = names[repeat % len(names) :] + names[: repeat % len(names)]
         for name in order:
-            folder = out / f"repeat-{repeat}" / name.replace(" ", "-")
+            folder = out / f"repeat-{repeat}" / name.replace(" ", "-").replace(",", "")
             shutil.rmtree(folder, ignore_errors=True)
             folder.mkdir(parents=True)
             before = load()
-            wall = timed(commands[name](folder), folder.with_suffix(".log"))
+            env = ONE_THREAD if name.endswith("1 thread") else None
+            wall = timed(commands[name](folder), folder.with_suffix(".log"), env)
             entry = {
                 "repeat": repeat,
                 "command": name,
                 "wall_s": round(wall, 1),
-                "seed_wall_s": seed_walls(folder),
+                "seeds": seed_times(folder),
                 "load_before": before,
                 "load_after": load(),
             }
             runs.append(entry)
             print(json.dumps(entry), flush=True)
+            write_summary(runs, args, flags, out, argv)
+    return 0
+
+
+def write_summary(
+    runs: list[dict], args: argparse.Namespace, flags: list[str], out: Path, argv: list[str] | None
+) -> None:
+    """``overhead.md`` and ``overhead.json`` of the runs so far (written after each one)."""
     ratios = []
-    for repeat in range(args.repeats):
+    for repeat in sorted({r["repeat"] for r in runs}):
         wall = {r["command"]: r["wall_s"] for r in runs if r["repeat"] == repeat}
-        ratios.append(round(wall["ray"] / wall["plain processes"], 3))
+        ratios.append(
+            {
+                f"ray / {name}": round(wall["ray"] / wall[name], 3)
+                for name in ("plain processes", "plain processes, 1 thread")
+                if "ray" in wall and name in wall
+            }
+        )
     lines = [
         f"`python benchmarks/ray_overhead.py {' '.join(sys.argv[1:] if argv is None else argv)}`"
         f": seeds {args.seeds}, {args.timesteps:,} decisions per seed (train.py flags "
@@ -120,20 +157,25 @@ def main(argv: list[str] | None = None) -> int:
         "each command end to end; per seed its own training + scoring time (result.json); "
         "load = 1-minute load average before / after.",
         "",
-        "| repeat | command | wall [s] | per seed [s] | load before / after |",
+        "| repeat | command | wall [s] | per seed: total (training, CPU) [s] "
+        "| load before / after |",
         "|---|---|---|---|---|",
     ]
     for r in runs:
-        per_seed = ", ".join(f"{k}: {v:.1f}" for k, v in r["seed_wall_s"].items())
+        per_seed = "; ".join(
+            f"{k}: {v['wall_time_s']:.1f} (training {v['train_wall_time_s']:.1f}"
+            + ("" if v["cpu_s"] is None else f", CPU {v['cpu_s']:.1f}")
+            + ")"
+            for k, v in r["seeds"].items()
+        )
         lines.append(
             f"| {r['repeat']} | {r['command']} | {r['wall_s']:.1f} | {per_seed} "
             f"| {r['load_before'][0]} / {r['load_after'][0]} |"
         )
-    lines += ["", f"Ray / plain processes, per repeat: {ratios} (floor: <= 1.1).", ""]
+    lines += ["", f"Wall-time ratios, per repeat: {ratios} (floor: ray / plain <= 1.1).", ""]
     atomic_write_text(out / "overhead.md", "\n".join(lines))
     write_json(out / "overhead.json", {"runs": runs, "ratios": ratios, "flags": flags})
-    print("\n".join(lines))
-    return 0
+    print("\n".join(lines), flush=True)
 
 
 if __name__ == "__main__":

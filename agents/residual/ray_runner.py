@@ -145,10 +145,13 @@ def _unpack(archives: Mapping[str, bytes], folders: Mapping[str, str]) -> None:
 def _remote_trial(
     function: Callable[[dict[str, Any]], dict[str, Any]], options: dict[str, Any], driver: str
 ) -> dict[str, Any]:
-    """One trial inside its Ray worker: the function, then its folders for a remote driver."""
+    """One trial inside its Ray worker: the function (its CPU time added to the result as
+    ``cpu_s``, with the worker's ``node`` and ``pid``), then its folders for a remote driver."""
     import ray
 
+    cpu = time.process_time()
     result = function(options)
+    result["cpu_s"] = round(time.process_time() - cpu, 1)  # every thread of the trial's process
     result["node"] = ray.get_runtime_context().get_node_id()
     result["pid"] = os.getpid()
     if result["node"] != driver:  # the driver's disk is not this node's: send the folders
