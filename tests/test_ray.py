@@ -171,3 +171,30 @@ def test_a_trial_whose_worker_is_killed_is_failed_or_retried_and_the_other_compl
         assert code == 0
         assert status[0]["status"] == "finished"
         assert json.loads((out / "seed-0" / "result.json").read_text())["pid"] != killed[0]
+
+
+@needs_ray
+def test_tune_search_samples_the_space_and_ranks_trials_by_the_validation_score(tmp_path):
+    from agents.residual import ray_runner
+
+    def fake_train_seed(options):  # a trial's result shape, without training
+        score = options["residual_scale"] if options["base"] == "gs" else 1.0
+        return {"seed": options["seed"], "status": "finished", "out": options["out"],
+                "selected": {"ratios": {"worst": score}}}  # fmt: skip
+
+    ray_runner.connect(num_cpus=2)
+    try:
+        results = ray_runner.tune_search(
+            {"seed": 0, "residual_scale": 0.2, "base": "drc-i"},
+            {"residual_scale": {"uniform": [0.05, 0.5]}, "base": {"grid_search": ["drc-i", "gs"]}},
+            lambda config, trial: {**config, "out": str(tmp_path / trial)},
+            storage=tmp_path / "tune",
+            num_samples=2,
+            function=fake_train_seed,
+        )
+    finally:
+        ray_runner.shutdown()
+    assert len(results) == 4  # 2 samples x the grid of 2 bases
+    assert sorted(r["params"]["base"] for r in results) == ["drc-i", "drc-i", "gs", "gs"]
+    assert all(0.05 <= r["params"]["residual_scale"] <= 0.5 for r in results)
+    assert all(r["status"] == "finished" for r in results)
