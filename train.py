@@ -113,7 +113,7 @@ def _ray_flags() -> argparse.ArgumentParser:
         "--ray-address", metavar="ADDRESS", help="Ray cluster (default RAY_ADDRESS, else local)"
     )
     group.add_argument(
-        "--suite", default="test", help="with --ray: suite the kept models are scored on (test)"
+        "--suite", help="with --ray: suite the kept models are scored on (default test)"
     )
     return parser
 
@@ -336,7 +336,7 @@ def parse_args(argv: list[str] | None = None) -> dict[str, Any]:
 
 def main(argv: list[str] | None = None) -> int:
     ray, rest = RAY_FLAGS.parse_known_args(argv)
-    if ray.seeds is not None or ray.ray:
+    if ray.seeds is not None or ray.ray or ray.suite is not None or ray.ray_address:
         return _main_on_ray(ray, rest, argv)
     options = parse_args(argv)
     command = " ".join(["python", "train.py", *(argv if argv is not None else sys.argv[1:])])
@@ -350,8 +350,8 @@ def _main_on_ray(ray: argparse.Namespace, rest: list[str], argv: list[str] | Non
 
     if not ray.ray:
         print(
-            "error: --seeds runs on Ray: add --ray (benchmarks/seeds.py runs seeds as local "
-            "processes)",
+            "error: --seeds, --suite and --ray-address run on Ray: add --ray "
+            "(benchmarks/seeds.py runs seeds as local processes)",
             file=sys.stderr,
         )
         return 2
@@ -365,6 +365,7 @@ def _main_on_ray(ray: argparse.Namespace, rest: list[str], argv: list[str] | Non
 
     options = parse_args(rest)
     seeds = ray.seeds if ray.seeds is not None else [options["seed"]]
+    ray.suite = ray.suite or "test"
     if len(set(seeds)) != len(seeds) or min(seeds) < 0 or ray.suite not in suite_names():
         print(
             f"error: --seeds must be distinct integers >= 0 (got {seeds}) and --suite one of "
