@@ -85,6 +85,51 @@ def _random_disturbance(rng: np.random.Generator, side: str, duration: float) ->
     )
 
 
+def _with_random_schedules(
+    rng: np.random.Generator,
+    reference: tuple[ReferenceSegment, ...],
+    num_levels: int,
+    duration: float,
+    requests: tuple[int, int],
+    name: str,
+    description: str,
+) -> Scenario:
+    """A scenario of ``reference`` with random stiffness requests (``requests`` = the fewest and
+    the most, drawn uniformly), contact and disturbances (docs/scenarios.md, "The random
+    generator"); the draws of both generators, in one order."""
+    initial_level = int(rng.integers(num_levels))
+    stiffness = []
+    if num_levels > 1:
+        low, high = requests
+        times = np.sort(rng.uniform(0.1, 0.9, size=int(rng.integers(low, high + 1)))) * duration
+        level = initial_level
+        for t in times:
+            level = int((level + rng.integers(1, num_levels)) % num_levels)
+            stiffness.append(StiffnessRequest(float(t), level))
+
+    initial_contact = bool(rng.random() < 0.5)
+    contact = ()
+    if rng.random() < 0.3:
+        contact = (ContactEvent(float(rng.uniform(0.2, 0.8) * duration), not initial_contact),)
+
+    disturbances = ()
+    if rng.random() >= 0.3:
+        sides = [("motor",), ("load",), ("motor", "load")][int(rng.integers(3))]
+        disturbances = tuple(_random_disturbance(rng, side, duration) for side in sides)
+
+    return Scenario(
+        name=name,
+        duration=duration,
+        reference=reference,
+        stiffness=tuple(stiffness),
+        initial_level=initial_level,
+        contact=contact,
+        initial_contact=initial_contact,
+        disturbances=disturbances,
+        description=description,
+    )
+
+
 def random_scenario(
     rng: np.random.Generator, num_levels: int = NUM_PAPER_LEVELS, duration: float = 2.0
 ) -> Scenario:
@@ -124,34 +169,13 @@ def random_scenario(
         for kind, start, length in zip(kinds, starts, lengths, strict=True)
     )
 
-    initial_level = int(rng.integers(num_levels))
-    requests = []
-    if num_levels > 1:
-        times = np.sort(rng.uniform(0.1, 0.9, size=int(rng.integers(0, 3)))) * duration
-        level = initial_level
-        for t in times:
-            level = int((level + rng.integers(1, num_levels)) % num_levels)
-            requests.append(StiffnessRequest(float(t), level))
-
-    initial_contact = bool(rng.random() < 0.5)
-    contact = ()
-    if rng.random() < 0.3:
-        contact = (ContactEvent(float(rng.uniform(0.2, 0.8) * duration), not initial_contact),)
-
-    disturbances = ()
-    if rng.random() >= 0.3:
-        sides = [("motor",), ("load",), ("motor", "load")][int(rng.integers(3))]
-        disturbances = tuple(_random_disturbance(rng, side, duration) for side in sides)
-
-    return Scenario(
+    return _with_random_schedules(
+        rng,
+        reference,
+        num_levels,
+        duration,
+        requests=(0, 2),
         name=RANDOM_SCENARIO,
-        duration=duration,
-        reference=reference,
-        stiffness=tuple(requests),
-        initial_level=initial_level,
-        contact=contact,
-        initial_contact=initial_contact,
-        disturbances=disturbances,
         description="Drawn by random_scenario (docs/scenarios.md).",
     )
 
@@ -256,35 +280,13 @@ def envelope_scenario(
         for kind, start, length in zip(kinds, starts, lengths, strict=True)
     )
 
-    initial_level = int(rng.integers(num_levels))
-    requests = []
-    if num_levels > 1:
-        low, high = ENVELOPE_REQUESTS
-        times = np.sort(rng.uniform(0.1, 0.9, size=int(rng.integers(low, high + 1)))) * duration
-        level = initial_level
-        for t in times:
-            level = int((level + rng.integers(1, num_levels)) % num_levels)
-            requests.append(StiffnessRequest(float(t), level))
-
-    initial_contact = bool(rng.random() < 0.5)
-    contact = ()
-    if rng.random() < 0.3:
-        contact = (ContactEvent(float(rng.uniform(0.2, 0.8) * duration), not initial_contact),)
-
-    disturbances = ()
-    if rng.random() >= 0.3:
-        sides = [("motor",), ("load",), ("motor", "load")][int(rng.integers(3))]
-        disturbances = tuple(_random_disturbance(rng, side, duration) for side in sides)
-
-    return Scenario(
+    return _with_random_schedules(
+        rng,
+        reference,
+        num_levels,
+        duration,
+        requests=ENVELOPE_REQUESTS,
         name=ENVELOPE_SCENARIO,
-        duration=duration,
-        reference=reference,
-        stiffness=tuple(requests),
-        initial_level=initial_level,
-        contact=contact,
-        initial_contact=initial_contact,
-        disturbances=disturbances,
         description="Drawn by envelope_scenario (docs/envelope.md).",
     )
 
