@@ -29,10 +29,12 @@ sys.path.insert(0, str(ROOT))
 import train  # noqa: E402
 from agents.classical import CONTROLLER_NAMES  # noqa: E402
 from agents.evaluation.suites import suite_names  # noqa: E402
+from agents.residual.config import yardstick_base  # noqa: E402
 from agents.residual.seeds import (  # noqa: E402
     aggregate,
     classical_reference,
     markdown,
+    seed_options,
     train_seed,
     validation_scores,
     write_aggregate,
@@ -83,20 +85,6 @@ def parse_args(argv: list[str] | None) -> tuple[argparse.Namespace, list[str]]:
     if len(set(args.seeds)) != len(args.seeds) or min(args.seeds) < 0:
         parser.error(f"--seeds must be distinct integers >= 0, got {args.seeds}")
     return args, rest
-
-
-def seed_options(base: dict, seed: int, out: Path, suite: str, command: str) -> dict:
-    """train_seed's argument for one seed: its own model and TensorBoard folders."""
-    options = dict(base)
-    options.update(
-        seed=seed,
-        out=str(out / f"seed-{seed}"),
-        logdir=str(out / "runs" / f"seed-{seed}"),
-        suite=suite,
-        command=f"{command} [seed {seed}]",
-    )
-    options["given"] = sorted({*options.get("given", ()), "seed", "out", "logdir"})
-    return options
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -226,8 +214,7 @@ def _stored_reference(path: Path, suite_name: str) -> dict | None:
 
 def _base(results: list[dict]) -> str:
     """The yardstick base of the runs (``drc-i`` for pure RL, as in Eq. RL5)."""
-    base = results[0].get("base", "drc-i")
-    return "drc-i" if base == "none" else base
+    return yardstick_base(results[0].get("base", "drc-i"))
 
 
 if __name__ == "__main__":

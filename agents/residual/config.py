@@ -16,6 +16,14 @@ from dvsa_gym.task import TaskConfig
 
 BASES = (*CONTROLLER_NAMES, "none")
 """Base controllers a residual can sit on; ``none`` is pure RL on the same task."""
+YARDSTICK_FOR_PURE_RL = "drc-i"
+"""The controller that pure RL (``base="none"``) is compared with: DRC-I, the default base."""
+
+
+def yardstick_base(base: str) -> str:
+    """The controller the ratios of Eq. (RL5) and of the seed tables divide by: the base itself,
+    or :data:`YARDSTICK_FOR_PURE_RL` for pure RL."""
+    return YARDSTICK_FOR_PURE_RL if base == "none" else base
 
 CONFIG_FILE = "config.json"
 MODEL_FILE = "model.zip"

@@ -45,6 +45,25 @@ MEAN = "all cases"
 """The row of the mean over every episode of the suite."""
 
 
+def seed_options(
+    base: Mapping[str, Any], seed: int, folder: str | os.PathLike, suite: str, command: str
+) -> dict[str, Any]:
+    """:func:`train_seed`'s options for one seed: its model folder ``<folder>/seed-<s>`` and its
+    TensorBoard folder ``<folder>/runs/seed-<s>``, absolute (a Ray worker or a spawned process
+    may have its own working directory)."""
+    folder = Path(folder).resolve()
+    options = dict(base)
+    options.update(
+        seed=int(seed),
+        out=str(folder / f"seed-{seed}"),
+        logdir=str(folder / "runs" / f"seed-{seed}"),
+        suite=suite,
+        command=f"{command} [seed {seed}]",
+    )
+    options["given"] = sorted({*options.get("given", ()), "seed", "out", "logdir"})
+    return options
+
+
 def _episode_summary(record: Mapping[str, Any]) -> dict[str, Any]:
     """What the aggregate needs of one record: IAE, the step overshoots, the E12 and limit
     counters."""

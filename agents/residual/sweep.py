@@ -36,6 +36,8 @@ from collections.abc import Mapping, Sequence
 from pathlib import Path
 from typing import Any
 
+from agents.residual.config import yardstick_base
+
 SWEEP_KEYS = ("seeds", "suite", "train", "grid", "search", "cpus_per_trial", "retries")
 SEARCH_KEYS = ("algorithm", "num_samples", "space", "max_concurrent", "seed")
 
@@ -95,29 +97,6 @@ def group_name(point: Mapping[str, Any]) -> str:
     return ",".join(f"{key}={value}" for key, value in point.items())
 
 
-def trial_options(
-    base: Mapping[str, Any], seed: int, folder: Path, suite: str, command: str
-) -> dict:
-    """train_seed's options for one seed: its model folder ``<folder>/seed-<s>`` and its
-    TensorBoard folder ``<folder>/runs/seed-<s>``, absolute (a Ray worker has its own working
-    directory), as benchmarks/seeds.py lays them out."""
-    folder = Path(folder).resolve()
-    options = dict(base)
-    options.update(
-        seed=int(seed),
-        out=str(folder / f"seed-{seed}"),
-        logdir=str(folder / "runs" / f"seed-{seed}"),
-        suite=suite,
-        command=f"{command} [seed {seed}]",
-    )
-    options["given"] = sorted({*options.get("given", ()), "seed", "out", "logdir"})
-    return options
-
-
-def _yardstick_base(options: Mapping[str, Any]) -> str:
-    return "drc-i" if options["base"] == "none" else options["base"]
-
-
 def run_seeds(
     base: Mapping[str, Any],
     seeds: Sequence[int],
@@ -152,6 +131,7 @@ def run_seeds(
     from agents.residual.seeds import (
         aggregate,
         classical_reference,
+        seed_options,
         validation_scores,
         write_aggregate,
     )
@@ -179,7 +159,7 @@ def run_seeds(
                     )
                     write_json(path, dict(zip(CONTROLLER_NAMES, scores, strict=True)))
                 options["validation_reference"] = str(path)
-            trials += [(folder, trial_options(options, s, folder, suite, command)) for s in seeds]
+            trials += [(folder, seed_options(options, s, folder, suite, command)) for s in seeds]
         folder_of = {t["out"]: folder for folder, t in trials}
         batch = ray_runner.TrialBatch(
             [t for _, t in trials], cpus_per_trial=cpus_per_trial, retries=retries
@@ -207,7 +187,7 @@ def run_seeds(
     summary = []
     for point, folder in groups:
         group = sorted(results[folder], key=lambda r: r["seed"])
-        table = aggregate(group, reference, base=_yardstick_base({**dict(base), **point}))
+        table = aggregate(group, reference, base=yardstick_base({**dict(base), **point}["base"]))
         table["command"] = command
         table["group"] = point
         paths = write_aggregate(table, folder)

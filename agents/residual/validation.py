@@ -21,7 +21,7 @@ import numpy as np
 
 from agents.evaluation.cases import resolve_scenario
 from agents.evaluation.suites import NOMINAL, EvalCase, validation
-from agents.residual.config import ResidualConfig
+from agents.residual.config import ResidualConfig, yardstick_base
 from agents.residual.engine import CONTROL_METRICS_KEY, ResidualEngine
 
 Actor = Callable[[np.ndarray], np.ndarray]
@@ -128,7 +128,7 @@ class FamilyValidator:
     def base_name(self) -> str:
         """The controller the ratios of Eq. (RL5) divide by: the base (for ``base="none"``,
         DRC-I, the default base, as the yardstick)."""
-        return "drc-i" if self.config.base == "none" else self.config.base
+        return yardstick_base(self.config.base)
 
     def run_controller(self, name: str) -> FamilyScores:
         """The classical controller ``name`` alone on the suite (a zero residual over it)."""
