@@ -49,7 +49,8 @@ import numpy as np
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))  # train.py, agents, dvsa_gym
 
-import dvsa_gym  # noqa: E402, F401  (registers DVSA-Torque-v0 and DVSA-TorqueResidual-v0)
+import agents.residual  # noqa: E402, F401  (registers DVSA-TorqueResidual-v0)
+import dvsa_gym  # noqa: E402, F401  (registers DVSA-Torque-v0)
 
 VECTOR_SIZES = (1, 64, 1024, 4096)
 LONG_N = 4096
