@@ -30,9 +30,10 @@ from dvsa_gym.scenarios import (
     MAX_DURATION,
     Scenario,
     ScenarioBatch,
-    draw_scenario,
     load_scenario,
 )
+from dvsa_gym.scenarios.generator import DESCRIPTIONS, draw_tables
+from dvsa_gym.scenarios.kernels import GENERATED_CAPS
 from dvsa_gym.simulator import Simulator, per_row
 
 TORQUE_ERROR_SCALE = 1.0
@@ -232,8 +233,8 @@ class Task:
         self.sim = Simulator(
             self.params, self.nonidealities, dt, substeps=config.substeps, num_envs=num_envs
         )
-        self.scenarios: list[Scenario] = list(self._fixed_scenarios or [_placeholder()] * num_envs)
-        self.batch = ScenarioBatch(self.scenarios)
+        self.batch = ScenarioBatch(self._fixed_scenarios or [_placeholder()] * num_envs)
+        """The scenario of every row (for a generator, drawn anew at each reset)."""
         self.step_count = np.zeros(num_envs, dtype=np.int64)
         self.max_steps = np.ones(num_envs, dtype=np.int64)
         self.requested_level = np.zeros(num_envs, dtype=np.intp)
@@ -285,26 +286,18 @@ class Task:
         mask = np.ones(n, dtype=bool) if mask is None else np.asarray(mask, dtype=bool)
         rows = np.flatnonzero(mask)
         column = self._column()  # before the step counts of ``rows`` go back to 0
-        if self._fixed_scenarios is None:
-            new = [
-                draw_scenario(
-                    self.config.scenario,
-                    rngs[i],
-                    self.params.num_levels,
-                    self.config.random_duration,
-                )
-                for i in rows
-            ]
-            for i, s in zip(rows, new, strict=True):
-                self.scenarios[i] = s
-            self.batch.set(rows, new)
-        initial_level = np.array([s.initial_level for s in self.scenarios], dtype=np.intp)
-        initial_contact = np.array([s.initial_contact for s in self.scenarios], dtype=bool)
-        self.sim.reset(rngs, initial_level, initial_contact, mask)
+        if self._fixed_scenarios is None:  # a generator: one table row per reset row
+            name = self.config.scenario
+            chosen = [rngs[i] for i in rows.tolist()]
+            table = draw_tables(name, chosen, self.params.num_levels, self.config.random_duration)
+            self.batch.set_table(rows, table, GENERATED_CAPS, name, DESCRIPTIONS[name])
+        batch = self.batch
+        initial_level = batch.initial_level.astype(np.intp)
+        self.sim.reset(rngs, initial_level, batch.initial_contact, mask)
         self.step_count[rows] = 0
         dt = self.config.control_period
-        self.max_steps[rows] = [max(1, round(self.scenarios[i].duration / dt)) for i in rows]
-        self._has_contact_events = any(s.contact for s in self.scenarios)
+        self.max_steps[rows] = np.maximum(1, np.rint(batch.duration[rows] / dt))
+        self._has_contact_events = batch.has_contact_events
         if rows.size == n:  # every row starts at step 0: restart the window grid
             self._window_start[:] = 0
             self._fill_window(rows, 0)
@@ -494,8 +487,14 @@ class Task:
             "switch_blocked": self.sim.switch_blocked.copy(),
         }
 
+    @property
+    def scenarios(self) -> tuple[Scenario, ...]:
+        """The scenario of every row (built on demand for generated rows)."""
+        return self.batch.scenarios
+
     def scenario_of(self, row: int) -> Scenario:
-        return self.scenarios[row]
+        """The scenario of one row (built on demand for a generated row)."""
+        return self.batch.scenario_of(row)
 
 
 def _placeholder() -> Scenario:

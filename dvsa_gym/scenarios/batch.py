@@ -8,6 +8,8 @@ from collections.abc import Sequence
 
 import numpy as np
 
+from dvsa_gym.scenarios import kernels as scenario_kernels
+from dvsa_gym.scenarios import tables
 from dvsa_gym.scenarios.schema import Scenario
 
 _TWO_PI = 2.0 * math.pi
@@ -15,67 +17,20 @@ _NUM_COEFFICIENTS = 6
 """(a_0, a_1, A, b_0, b_1, b_2) of Eq. (S5)."""
 
 
-def _pieces(scenario: Scenario) -> list[tuple[float, ...]]:
-    """Compile the reference of one scenario to pieces of Eq. (S5), in time order.
-
-    Each piece is (t_start, a_0, a_1, A, b_0, b_1, b_2) and holds from t_start until the next
-    piece starts. A ramp or chirp that ends before the next segment starts gets a second,
-    constant piece from t_0 + D on (``to``, resp. ``offset``), so no piece needs a clip or a gate.
-    The coefficients of Eq. (S5), in absolute time, follow from Eqs. (S2)-(S4) with tau = t - t_0:
-
-    - ramp:  a_1 = (to - start) / D, a_0 = start - a_1 t_0;
-    - sine:  a_0 = offset, b_1 = 2 pi f, b_0 = phi - b_1 t_0;
-    - chirp: a_0 = offset, b_2 = pi (f_1 - f_0) / D, b_1 = 2 pi f_0 - 2 b_2 t_0,
-      b_0 = b_2 t_0^2 - 2 pi f_0 t_0.
-    """
-    pieces: list[tuple[float, ...]] = []
-    current = (0.0,) * _NUM_COEFFICIENTS  # the zero reference before the first segment
-    segments = scenario.reference
-    for j, segment in enumerate(segments):
-        t0 = segment.t
-        t_next = segments[j + 1].t if j + 1 < len(segments) else math.inf
-        tail = None
-        if segment.kind == "step":
-            piece = (segment.value, 0.0, 0.0, 0.0, 0.0, 0.0)
-        elif segment.kind == "ramp":
-            start = _eq_s5(t0, *current) if segment.start is None else segment.start
-            slope = (segment.to - start) / segment.duration
-            piece = (start - slope * t0, slope, 0.0, 0.0, 0.0, 0.0)
-            tail = (segment.to, 0.0, 0.0, 0.0, 0.0, 0.0)
-        elif segment.kind == "sine":
-            omega = _TWO_PI * segment.frequency
-            piece = (segment.offset, 0.0, segment.amplitude, segment.phase - omega * t0, omega, 0.0)
-        else:
-            b2 = math.pi * (segment.f1 - segment.f0) / segment.duration
-            omega = _TWO_PI * segment.f0
-            b1 = omega - 2.0 * b2 * t0
-            piece = (segment.offset, 0.0, segment.amplitude, b2 * t0 * t0 - omega * t0, b1, b2)
-            tail = (segment.offset, 0.0, 0.0, 0.0, 0.0, 0.0)
-        pieces.append((t0, *piece))
-        current = piece
-        if tail is not None and t0 + segment.duration < t_next:
-            pieces.append((t0 + segment.duration, *tail))
-            current = tail
-    return pieces
-
-
-def _eq_s5(t: float, a0: float, a1: float, A: float, b0: float, b1: float, b2: float) -> float:
-    """Eq. (S5) of one piece at one time t [s]."""
-    return a0 + a1 * t + A * math.sin(b0 + t * (b1 + b2 * t))
-
-
 class ScenarioBatch:
     """N scenarios, one per environment, compiled to padded NumPy arrays and evaluated together.
 
-    The reference of every row is compiled to pieces of Eq. (S5) (see :func:`_pieces`). A query
-    at times t (N, k) first finds, per row, the piece at its earliest time and how many piece
-    starts its times straddle. Rows that straddle none (most of them, for a short chunk of time)
-    take their six coefficients as one per-row constant; the others count piece starts <= t
-    element-wise (one comparison per straddled start) and gather the coefficients. The slope and
-    wave terms are computed only for the rows that have them, so a batch of steps costs a copy.
-    The per-step schedules (stiffness requests, contact events, disturbances) loop over their few
-    columns with (N,) operations and return at once when no row has any.
-    Rows are replaced with :meth:`set` (partial reset of a vector env).
+    The reference of every row is compiled to pieces of Eq. (S5)
+    (:func:`dvsa_gym.scenarios.kernels.write_rows`). A query at times t (N, k) first finds, per
+    row, the piece at its earliest time and how many piece starts its times straddle. Rows that
+    straddle none (most of them, for a short chunk of time) take their six coefficients as one
+    per-row constant; the others count piece starts <= t element-wise (one comparison per
+    straddled start) and gather the coefficients. The slope and wave terms are computed only for
+    the rows that have them, so a batch of steps costs a copy. The per-step schedules (stiffness
+    requests, contact events, disturbances) loop over their few columns with (N,) operations and
+    return at once when no row has any. Rows are replaced with :meth:`set` (partial reset of a
+    vector env) or, from a scenario table (:mod:`dvsa_gym.scenarios.tables`), with
+    :meth:`set_table`.
 
     Args:
         scenarios: one scenario per row, N >= 1.
@@ -95,18 +50,25 @@ class ScenarioBatch:
         self.initial_contact = np.zeros(n, dtype=bool)
         """Contact state at reset of each row, (N,)."""
         self._rows = np.arange(n)
-        self._scenarios: list[Scenario] = list(scenarios)
-        self._widths = (0, 0, 0, 0, 0)
-        self._allocate(self._widths)
+        self._scenarios: list[Scenario | None] = [None] * n
+        """Each row's Scenario object; None where the row was set from a table and no one has
+        asked for the object yet (:attr:`scenarios` builds it from ``_names`` and the table)."""
+        self._names: list[tuple[str, str]] = [("", "")] * n
+        self._caps = (0, 0, 0, 0)
+        self._table = np.zeros((n, tables.layout(self._caps)[-1]))
+        self._allocate(self._caps)
         self.set(self._rows, scenarios)
 
     # ------------------------------------------------------------------ storage
-    def _allocate(self, widths: tuple[int, int, int, int, int]) -> None:
-        """(Re)allocate the padded arrays with these widths (pieces, requests, contact events,
-        motor-side and load-side disturbances); :meth:`set` then writes every row."""
+    def _allocate(self, caps: tuple[int, int, int, int]) -> None:
+        """(Re)allocate the padded arrays for table capacities ``caps`` (segments, requests,
+        contact events, disturbances) and move the stored table to them; the caller then writes
+        every row."""
         n = self.num_envs
-        pieces, requests, events, motor, load = widths
-        self._widths = widths
+        segments, requests, events, disturbances = caps
+        pieces = 2 * segments  # a ramp or chirp may add a constant tail piece
+        self._table = _widen(self._table, self._caps, caps)
+        self._caps = caps
         # Piece starts (P + 1, N), padded with inf; the extra inf row is "no next start".
         self._piece_start = np.full((pieces + 1, n), math.inf)
         # Coefficients (6, N, P + 1) of Eq. (S5); column 0 is the zero reference before the
@@ -122,97 +84,118 @@ class ScenarioBatch:
         # and phase = pi/2 (sin = 1 exactly). Padding: start = end = 0, never active.
         self._disturbance = {
             side: {
-                name: np.zeros((width, n))
+                name: np.zeros((disturbances, n))
                 for name in ("start", "end", "amplitude", "omega", "phase")
             }
-            for side, width in (("motor", motor), ("load", load))
+            for side in ("motor", "load")
         }
+        self._requests_in_use = self._events_in_use = 0
+        self._disturbance_used = {side: np.zeros(disturbances, dtype=bool) for side in
+                                  self._disturbance}  # fmt: skip
+        self._disturbance_sine = {side: np.zeros(disturbances, dtype=bool) for side in
+                                  self._disturbance}  # fmt: skip
 
     def set(self, rows: np.ndarray | Sequence[int], scenarios: Sequence[Scenario]) -> None:
         """Replace the scenarios of ``rows`` (int indices, or a boolean mask of length N).
 
-        Reallocates (and recompiles every row) when a new scenario needs wider arrays.
+        Reallocates (and rewrites every row) when a new scenario needs wider arrays.
         """
-        rows = np.asarray(rows)
-        if rows.dtype == bool:
-            if rows.shape != (self.num_envs,):
-                raise ValueError(f"a row mask must have shape ({self.num_envs},), got {rows.shape}")
-            rows = np.flatnonzero(rows)
-        rows = rows.astype(np.intp).reshape(-1)
+        rows = self._row_indices(rows)
         scenarios = list(scenarios)
         if len(rows) != len(scenarios):
             raise ValueError(
                 f"set() needs one scenario per row, got {len(rows)} rows and "
                 f"{len(scenarios)} scenarios"
             )
-        if len(rows) and (rows.min() < 0 or rows.max() >= self.num_envs):
-            raise ValueError(f"rows must be in [0, {self.num_envs - 1}], got {rows}")
         for scenario in scenarios:
             if not isinstance(scenario, Scenario):
                 raise TypeError(f"ScenarioBatch holds Scenario objects, got {scenario!r}")
-        for row, scenario in zip(rows, scenarios, strict=True):
-            self._scenarios[row] = scenario
-        compiled = {int(row): _pieces(self._scenarios[row]) for row in rows}
-        needed = (
-            max(len(pieces) for pieces in compiled.values()) if compiled else 0,
-            max([len(s.stiffness) for s in scenarios], default=0),
-            max([len(s.contact) for s in scenarios], default=0),
-            max([sum(d.side == "motor" for d in s.disturbances) for s in scenarios], default=0),
-            max([sum(d.side == "load" for d in s.disturbances) for s in scenarios], default=0),
+        caps = tuple(
+            max(a, b) for a, b in zip(tables.capacities(scenarios), self._caps, strict=True)
         )
-        if any(w > c for w, c in zip(needed, self._widths, strict=True)):
-            self._allocate(tuple(max(w, c) for w, c in zip(needed, self._widths, strict=True)))
-            compiled = {row: _pieces(s) for row, s in enumerate(self._scenarios)}
-        for row, pieces in compiled.items():
-            self._write_row(row, self._scenarios[row], pieces)
-        self._update_flags()
+        self._write(rows, tables.table_of(scenarios, caps), caps)
+        for row, scenario in zip(rows.tolist(), scenarios, strict=True):
+            self._scenarios[row] = scenario
 
-    def _write_row(self, row: int, scenario: Scenario, pieces: list[tuple[float, ...]]) -> None:
-        self.duration[row] = scenario.duration
-        self.initial_level[row] = scenario.initial_level
-        self.initial_contact[row] = scenario.initial_contact
+    def set_table(
+        self,
+        rows: np.ndarray,
+        table: np.ndarray,
+        caps: tuple[int, int, int, int],
+        name: str,
+        description: str = "",
+    ) -> None:
+        """Replace the scenarios of ``rows`` by the rows of a scenario table
+        (:mod:`dvsa_gym.scenarios.tables`, capacities ``caps``), all named ``name``: the fast
+        path of a generator's reset. The :class:`Scenario` objects are built only when asked
+        for (:attr:`scenarios`)."""
+        rows = self._row_indices(rows)
+        if table.shape != (rows.size, tables.layout(caps)[-1]):
+            raise ValueError(f"table must have shape ({rows.size}, width of {caps}), got "
+                             f"{table.shape}")  # fmt: skip
+        self._write(rows, table, caps)
+        names = (name, description)
+        for row in rows.tolist():
+            self._scenarios[row] = None
+            self._names[row] = names
 
-        p = len(pieces)
-        self._piece_start[:, row] = math.inf
-        self._coefficients[:, row] = 0.0
-        if p:
-            table = np.array(pieces, dtype=float)
-            self._piece_start[:p, row] = table[:, 0]
-            self._coefficients[:, row, 1 : p + 1] = table[:, 1:].T
+    def _row_indices(self, rows: np.ndarray | Sequence[int]) -> np.ndarray:
+        rows = np.asarray(rows)
+        if rows.dtype == bool:
+            if rows.shape != (self.num_envs,):
+                raise ValueError(f"a row mask must have shape ({self.num_envs},), got {rows.shape}")
+            rows = np.flatnonzero(rows)
+        rows = rows.astype(np.intp).reshape(-1)
+        if len(rows) and (rows.min() < 0 or rows.max() >= self.num_envs):
+            raise ValueError(f"rows must be in [0, {self.num_envs - 1}], got {rows}")
+        return rows
 
-        r = len(scenario.stiffness)
-        self._request_t[:, row] = math.inf
-        self._request_t[:r, row] = [request.t for request in scenario.stiffness]
-        self._request_level[:r, row] = [request.level for request in scenario.stiffness]
+    def _write(self, rows: np.ndarray, table: np.ndarray, caps: tuple[int, int, int, int]) -> None:
+        """Store table rows for ``rows`` and write them into the padded arrays
+        (:func:`dvsa_gym.scenarios.kernels.write_rows`), growing the arrays first if needed."""
+        if caps != self._caps:
+            grown = tuple(max(a, b) for a, b in zip(caps, self._caps, strict=True))
+            if grown != caps:  # a narrower table: move it to the stored layout
+                table = _widen(table, caps, grown)
+            if grown != self._caps:
+                self._allocate(grown)
+                self._table[rows] = table
+                rows, table = self._rows, self._table
+        if rows is not self._rows:
+            self._table[rows] = table
+        d = self._disturbance
+        names = ("start", "end", "amplitude", "omega", "phase")
+        scenario_kernels.write_rows(
+            np.ascontiguousarray(rows, dtype=np.intp),
+            np.ascontiguousarray(table),
+            self._caps,
+            (self.duration, self.initial_level, self.initial_contact),
+            self._piece_start,
+            self._coefficients,
+            (self._request_t, self._request_level),
+            (self._event_t, self._event_on),
+            tuple(tuple(d[side][k] for k in names) for side in ("motor", "load")),
+        )
+        self._update_flags(rows)
 
-        e = len(scenario.contact)
-        self._event_t[:, row] = math.inf
-        self._event_t[:e, row] = [event.t for event in scenario.contact]
-        self._event_on[:e, row] = [event.on for event in scenario.contact]
-
-        for side, arrays in self._disturbance.items():
-            for array in arrays.values():
-                array[:, row] = 0.0
-            own = [d for d in scenario.disturbances if d.side == side]
-            for j, d in enumerate(own):
-                sine = d.kind == "sine"
-                omega = _TWO_PI * d.frequency if sine else 0.0
-                arrays["start"][j, row] = d.t
-                arrays["end"][j, row] = d.t + d.duration
-                arrays["amplitude"][j, row] = d.amplitude if sine else d.value
-                arrays["omega"][j, row] = omega
-                arrays["phase"][j, row] = d.phase - omega * d.t if sine else math.pi / 2.0
-
-    def _update_flags(self) -> None:
-        """Which rows use which terms of Eq. (S5), and which schedule columns are in use."""
+    def _update_flags(self, rows: np.ndarray) -> None:
+        """Which schedule columns are in use, updated with the rows just written (a column
+        stays flagged once used: an unused flagged column only costs time, it adds exact
+        zeros)."""
         c = self._coefficients
         self._flat = [c[i].reshape(-1) for i in range(_NUM_COEFFICIENTS)]
-        self._requests_in_use = int(np.isfinite(self._request_t).any(axis=1).sum())
-        self._events_in_use = int(np.isfinite(self._event_t).any(axis=1).sum())
+        self._requests_in_use = max(
+            self._requests_in_use, int(np.isfinite(self._request_t[:, rows]).any(axis=1).sum())
+        )
+        self._events_in_use = max(
+            self._events_in_use, int(np.isfinite(self._event_t[:, rows]).any(axis=1).sum())
+        )
         self._disturbance_columns = {}
         for side, arrays in self._disturbance.items():
-            used = (arrays["end"] > arrays["start"]).any(axis=1)
-            sine = (arrays["omega"] != 0.0).any(axis=1)
+            used = self._disturbance_used[side]
+            sine = self._disturbance_sine[side]
+            used |= (arrays["end"][:, rows] > arrays["start"][:, rows]).any(axis=1)
+            sine |= (arrays["omega"][:, rows] != 0.0).any(axis=1)
             self._disturbance_columns[side] = [
                 (j, bool(sine[j])) for j in range(len(used)) if used[j]
             ]
@@ -220,8 +203,25 @@ class ScenarioBatch:
     # ------------------------------------------------------------------ queries
     @property
     def scenarios(self) -> tuple[Scenario, ...]:
-        """The scenario of each row."""
-        return tuple(self._scenarios)
+        """The scenario of each row (built from the table where a row was set by
+        :meth:`set_table`)."""
+        return tuple(self.scenario_of(row) for row in range(self.num_envs))
+
+    def scenario_of(self, row: int) -> Scenario:
+        """The scenario of one row (built from the table where it was set by
+        :meth:`set_table`, then kept)."""
+        scenario = self._scenarios[row]
+        if scenario is None:
+            name, description = self._names[row]
+            scenario = tables.scenario_of(self._table[row], self._caps, name, description)
+            self._scenarios[row] = scenario
+        return scenario
+
+    @property
+    def has_contact_events(self) -> bool:
+        """False only when no row written so far had a contact event (then every row's contact
+        state stays at its initial value)."""
+        return self._events_in_use > 0
 
     def __len__(self) -> int:
         return self.num_envs
@@ -468,3 +468,17 @@ class ScenarioBatch:
                 total[wave] += value * active[wave]
             totals.append(total)
         return totals[0], totals[1], level, on
+
+
+def _widen(
+    table: np.ndarray, caps: tuple[int, int, int, int], wider: tuple[int, int, int, int]
+) -> np.ndarray:
+    """``table`` (layout of ``caps``) in the layout of the larger capacities ``wider``."""
+    out = np.zeros((table.shape[0], tables.layout(wider)[-1]))
+    old, new = tables.layout(caps), tables.layout(wider)
+    for block in range(4):  # header + segments, requests, events, disturbances
+        first_old = 0 if block == 0 else old[block]
+        first_new = 0 if block == 0 else new[block]
+        width = old[block + 1] - first_old
+        out[:, first_new : first_new + width] = table[:, first_old : first_old + width]
+    return out

@@ -1,20 +1,25 @@
-"""The random scenario generator: a new seeded scenario per episode (docs/scenarios.md)."""
+"""The random scenario generators: a new seeded scenario per episode (docs/scenarios.md,
+docs/envelope.md).
+
+The distributions are set by the module constants below and drawn by one compiled function
+(:func:`dvsa_gym.scenarios.kernels.draw_rows`) from one block of uniforms per scenario, so a
+vector env's reset of R rows costs R Generator calls and one compiled call
+(:func:`draw_tables`); :func:`random_scenario` and :func:`envelope_scenario` build the
+:class:`Scenario` of one such row.
+"""
 
 from __future__ import annotations
 
 import math
+from collections.abc import Sequence
 
 import numpy as np
 
+from dvsa_gym.scenarios import kernels, tables
 from dvsa_gym.scenarios.fields import _integer, _positive
+from dvsa_gym.scenarios.kernels import GENERATED_CAPS
 from dvsa_gym.scenarios.registry import NUM_PAPER_LEVELS, RANDOM_SCENARIO
-from dvsa_gym.scenarios.schema import (
-    ContactEvent,
-    Disturbance,
-    ReferenceSegment,
-    Scenario,
-    StiffnessRequest,
-)
+from dvsa_gym.scenarios.schema import Scenario
 
 RANDOM_TORQUE_LIMIT = 5.0
 """|r| bound of random references [Nm]: the paper's largest reference (5 Nm, Fig. 8)."""
@@ -28,106 +33,73 @@ RANDOM_SHORTEST_SEGMENT = 0.1
 """Shortest random segment [s] (less if ``duration`` is too short for that many segments)."""
 RANDOM_KIND_PROBABILITIES = {"step": 0.35, "ramp": 0.25, "sine": 0.2, "chirp": 0.2}
 """How often each reference kind is drawn."""
+RANDOM_REQUESTS = (0, 2)
+"""Fewest and most stiffness requests of a random scenario."""
 RANDOM_LOAD_DISTURBANCE = 0.3
 """Largest |d_l| of a random load-side disturbance [Nm] (1.5 x the registered 0.2 Nm)."""
 RANDOM_MOTOR_DISTURBANCE = 0.01
 """Largest |d_m| of a random motor-side disturbance [Nm] (2 % of the 0.5 Nm motor limit)."""
 
 
-def _log_uniform(rng: np.random.Generator, low: float, high: float) -> float:
-    return float(np.exp(rng.uniform(np.log(low), np.log(high))))
-
-
-def _random_segment(
-    rng: np.random.Generator, kind: str, t: float, length: float
-) -> ReferenceSegment:
-    """One random segment of ``kind`` starting at ``t`` that lasts ``length`` seconds."""
-    limit = RANDOM_TORQUE_LIMIT
-    if kind == "step":
-        return ReferenceSegment.step(t, float(rng.uniform(-limit, limit)))
-    if kind == "ramp":
-        duration = float(rng.uniform(0.2, 1.0) * length)
-        return ReferenceSegment.ramp(t, to=float(rng.uniform(-limit, limit)), duration=duration)
-    offset = float(rng.uniform(-0.6 * limit, 0.6 * limit))
-    amplitude = float(rng.uniform(0.1, 1.0) * min(limit - abs(offset), 0.5 * limit))
-    if kind == "sine":
-        return ReferenceSegment.sine(
-            t,
-            amplitude,
-            _log_uniform(rng, *RANDOM_SINE_FREQUENCIES),
-            offset=offset,
-            phase=float(rng.uniform(0.0, 2.0 * math.pi)),
-        )
-    return ReferenceSegment.chirp(
-        t,
-        amplitude,
-        _log_uniform(rng, *RANDOM_CHIRP_FREQUENCIES),
-        _log_uniform(rng, *RANDOM_CHIRP_FREQUENCIES),
-        duration=float(rng.uniform(0.5, 1.0) * length),
-        offset=offset,
+def _generator_constants(envelope: bool) -> np.ndarray:
+    """The ``constants`` of :func:`dvsa_gym.scenarios.kernels.draw_rows` for one generator,
+    from the module constants (so that they stay the one place the distribution is set)."""
+    kinds = ENVELOPE_KIND_PROBABILITIES if envelope else RANDOM_KIND_PROBABILITIES
+    assert tuple(kinds) == tables.SEGMENT_KINDS and RANDOM_SEGMENTS[1] <= kernels.MAX_SEGMENTS
+    sine = ENVELOPE_SINE_FREQUENCIES if envelope else RANDOM_SINE_FREQUENCIES
+    chirp = ENVELOPE_CHIRP_FREQUENCIES if envelope else RANDOM_CHIRP_FREQUENCIES
+    requests = ENVELOPE_REQUESTS if envelope else RANDOM_REQUESTS
+    assert requests[1] <= kernels.MAX_REQUESTS
+    return np.array(
+        [
+            RANDOM_TORQUE_LIMIT,
+            RANDOM_SHORTEST_SEGMENT,
+            *RANDOM_SEGMENTS,
+            *kinds.values(),
+            *sine,
+            *chirp,
+            ENVELOPE_SMALLEST_STEP,
+            ENVELOPE_CORNER_FREQUENCY if envelope else math.inf,
+            *requests,
+            RANDOM_MOTOR_DISTURBANCE,
+            RANDOM_LOAD_DISTURBANCE,
+        ],
+        dtype=float,
     )
 
 
-def _random_disturbance(rng: np.random.Generator, side: str, duration: float) -> Disturbance:
-    bound = RANDOM_MOTOR_DISTURBANCE if side == "motor" else RANDOM_LOAD_DISTURBANCE
-    onset = float(rng.uniform(0.0, 0.8 * duration))
-    length = math.inf if rng.random() < 0.5 else float(rng.uniform(0.1, 0.5) * duration)
-    if rng.random() < 0.5:
-        return Disturbance.step(side, onset, float(rng.uniform(-bound, bound)), length)
-    band = (1.0, 20.0) if side == "motor" else (0.5, 5.0)
-    return Disturbance.sine(
-        side,
-        onset,
-        float(rng.uniform(0.2, 1.0) * bound),
-        _log_uniform(rng, *band),
-        phase=float(rng.uniform(0.0, 2.0 * math.pi)),
-        duration=length,
-    )
-
-
-def _with_random_schedules(
-    rng: np.random.Generator,
-    reference: tuple[ReferenceSegment, ...],
-    num_levels: int,
-    duration: float,
-    requests: tuple[int, int],
+def draw_tables(
     name: str,
-    description: str,
-) -> Scenario:
-    """A scenario of ``reference`` with random stiffness requests (``requests`` = the fewest and
-    the most, drawn uniformly), contact and disturbances (docs/scenarios.md, "The random
-    generator"); the draws of both generators, in one order."""
-    initial_level = int(rng.integers(num_levels))
-    stiffness = []
-    if num_levels > 1:
-        low, high = requests
-        times = np.sort(rng.uniform(0.1, 0.9, size=int(rng.integers(low, high + 1)))) * duration
-        level = initial_level
-        for t in times:
-            level = int((level + rng.integers(1, num_levels)) % num_levels)
-            stiffness.append(StiffnessRequest(float(t), level))
+    rngs: Sequence[np.random.Generator],
+    num_levels: int = NUM_PAPER_LEVELS,
+    duration: float = 2.0,
+) -> np.ndarray:
+    """One scenario of the generator ``name`` per Generator of ``rngs``, as rows of a scenario
+    table with capacities :data:`GENERATED_CAPS` (:mod:`dvsa_gym.scenarios.tables`): each
+    Generator gives one block of uniforms (``random(UNIFORMS)``), and one compiled call turns
+    the blocks into scenarios (:func:`dvsa_gym.scenarios.kernels.draw_rows`)."""
+    if name not in GENERATORS:
+        raise ValueError(f"unknown scenario generator {name!r}; choose one of {list(GENERATORS)}")
+    num_levels = _integer("num_levels", num_levels)
+    if num_levels < 1:
+        raise ValueError(f"num_levels must be >= 1, got {num_levels}")
+    duration = _positive("duration", duration)
+    uniforms = np.empty((len(rngs), kernels.UNIFORMS))
+    for block, rng in zip(uniforms, rngs, strict=True):
+        rng.random(out=block)
+    table = np.empty((len(rngs), tables.layout(GENERATED_CAPS)[-1]))
+    envelope = name == ENVELOPE_SCENARIO
+    kernels.draw_rows(uniforms, num_levels, duration, _generator_constants(envelope), envelope,
+                      table)  # fmt: skip
+    return table
 
-    initial_contact = bool(rng.random() < 0.5)
-    contact = ()
-    if rng.random() < 0.3:
-        contact = (ContactEvent(float(rng.uniform(0.2, 0.8) * duration), not initial_contact),)
 
-    disturbances = ()
-    if rng.random() >= 0.3:
-        sides = [("motor",), ("load",), ("motor", "load")][int(rng.integers(3))]
-        disturbances = tuple(_random_disturbance(rng, side, duration) for side in sides)
-
-    return Scenario(
-        name=name,
-        duration=duration,
-        reference=reference,
-        stiffness=tuple(stiffness),
-        initial_level=initial_level,
-        contact=contact,
-        initial_contact=initial_contact,
-        disturbances=disturbances,
-        description=description,
-    )
+def _one(name: str, rng: np.random.Generator, num_levels: int, duration: float) -> Scenario:
+    if not isinstance(rng, np.random.Generator):
+        function = "envelope_scenario" if name == ENVELOPE_SCENARIO else "random_scenario"
+        raise TypeError(f"{function}: rng must be a numpy.random.Generator, got {rng!r}")
+    table = draw_tables(name, [rng], num_levels, duration)
+    return tables.scenario_of(table[0], GENERATED_CAPS, name, DESCRIPTIONS[name])
 
 
 def random_scenario(
@@ -150,34 +122,7 @@ def random_scenario(
         num_levels: number of stiffness levels, >= 1.
         duration: episode length [s], > 0.
     """
-    if not isinstance(rng, np.random.Generator):
-        raise TypeError(f"rng must be a numpy.random.Generator, got {rng!r}")
-    num_levels = _integer("num_levels", num_levels)
-    if num_levels < 1:
-        raise ValueError(f"num_levels must be >= 1, got {num_levels}")
-    duration = _positive("duration", duration)
-
-    count = int(rng.integers(RANDOM_SEGMENTS[0], RANDOM_SEGMENTS[1] + 1))
-    shortest = min(RANDOM_SHORTEST_SEGMENT, duration / (2 * count))
-    lengths = shortest + rng.dirichlet(np.ones(count)) * (duration - count * shortest)
-    starts = np.concatenate([[0.0], np.cumsum(lengths)[:-1]])
-    kinds = rng.choice(
-        list(RANDOM_KIND_PROBABILITIES), size=count, p=list(RANDOM_KIND_PROBABILITIES.values())
-    )
-    reference = tuple(
-        _random_segment(rng, str(kind), float(start), float(length))
-        for kind, start, length in zip(kinds, starts, lengths, strict=True)
-    )
-
-    return _with_random_schedules(
-        rng,
-        reference,
-        num_levels,
-        duration,
-        requests=(0, 2),
-        name=RANDOM_SCENARIO,
-        description="Drawn by random_scenario (docs/scenarios.md).",
-    )
+    return _one(RANDOM_SCENARIO, rng, num_levels, duration)
 
 
 # ------------------------------------------------------------------ the operating envelope
@@ -210,31 +155,6 @@ def envelope_amplitude_limit(frequency: float, offset: float) -> float:
     )
 
 
-def _envelope_segment(
-    rng: np.random.Generator, kind: str, t: float, length: float
-) -> ReferenceSegment:
-    limit = RANDOM_TORQUE_LIMIT
-    if kind == "step":
-        size = _log_uniform(rng, ENVELOPE_SMALLEST_STEP, limit)
-        return ReferenceSegment.step(t, float(size if rng.random() < 0.5 else -size))
-    if kind == "ramp":
-        duration = float(rng.uniform(0.2, 1.0) * length)
-        return ReferenceSegment.ramp(t, to=float(rng.uniform(-limit, limit)), duration=duration)
-    offset = float(rng.uniform(-0.6 * limit, 0.6 * limit))
-    if kind == "sine":
-        frequency = _log_uniform(rng, *ENVELOPE_SINE_FREQUENCIES)
-        amplitude = float(rng.uniform(0.1, 1.0) * envelope_amplitude_limit(frequency, offset))
-        return ReferenceSegment.sine(
-            t, amplitude, frequency, offset=offset, phase=float(rng.uniform(0.0, 2.0 * math.pi))
-        )
-    f0 = _log_uniform(rng, *ENVELOPE_CHIRP_FREQUENCIES)
-    f1 = _log_uniform(rng, *ENVELOPE_CHIRP_FREQUENCIES)
-    amplitude = float(rng.uniform(0.1, 1.0) * envelope_amplitude_limit(max(f0, f1), offset))
-    return ReferenceSegment.chirp(
-        t, amplitude, f0, f1, duration=float(rng.uniform(0.5, 1.0) * length), offset=offset
-    )
-
-
 def envelope_scenario(
     rng: np.random.Generator, num_levels: int = NUM_PAPER_LEVELS, duration: float = 2.0
 ) -> Scenario:
@@ -259,44 +179,18 @@ def envelope_scenario(
         num_levels: number of stiffness levels, >= 1.
         duration: episode length [s], > 0.
     """
-    if not isinstance(rng, np.random.Generator):
-        raise TypeError(f"rng must be a numpy.random.Generator, got {rng!r}")
-    num_levels = _integer("num_levels", num_levels)
-    if num_levels < 1:
-        raise ValueError(f"num_levels must be >= 1, got {num_levels}")
-    duration = _positive("duration", duration)
-
-    count = int(rng.integers(RANDOM_SEGMENTS[0], RANDOM_SEGMENTS[1] + 1))
-    shortest = min(RANDOM_SHORTEST_SEGMENT, duration / (2 * count))
-    lengths = shortest + rng.dirichlet(np.ones(count)) * (duration - count * shortest)
-    starts = np.concatenate([[0.0], np.cumsum(lengths)[:-1]])
-    kinds = rng.choice(
-        list(ENVELOPE_KIND_PROBABILITIES),
-        size=count,
-        p=list(ENVELOPE_KIND_PROBABILITIES.values()),
-    )
-    reference = tuple(
-        _envelope_segment(rng, str(kind), float(start), float(length))
-        for kind, start, length in zip(kinds, starts, lengths, strict=True)
-    )
-
-    return _with_random_schedules(
-        rng,
-        reference,
-        num_levels,
-        duration,
-        requests=ENVELOPE_REQUESTS,
-        name=ENVELOPE_SCENARIO,
-        description="Drawn by envelope_scenario (docs/envelope.md).",
-    )
+    return _one(ENVELOPE_SCENARIO, rng, num_levels, duration)
 
 
 def draw_scenario(
     name: str, rng: np.random.Generator, num_levels: int = NUM_PAPER_LEVELS, duration: float = 2.0
 ) -> Scenario:
     """A scenario from the generator ``name`` (one of :data:`GENERATORS`)."""
-    if name == RANDOM_SCENARIO:
-        return random_scenario(rng, num_levels, duration)
-    if name == ENVELOPE_SCENARIO:
-        return envelope_scenario(rng, num_levels, duration)
-    raise ValueError(f"unknown scenario generator {name!r}; choose one of {list(GENERATORS)}")
+    return _one(name, rng, num_levels, duration)
+
+
+DESCRIPTIONS = {
+    RANDOM_SCENARIO: "Drawn by random_scenario (docs/scenarios.md).",
+    ENVELOPE_SCENARIO: "Drawn by envelope_scenario (docs/envelope.md).",
+}
+"""The ``description`` of each generator's scenarios."""
