@@ -183,20 +183,19 @@ class Simulator:
             raise ValueError(
                 f"initial_level must be in [0, {self.params.num_levels - 1}], got {level[mask]}"
             )
-        self.state[mask] = 0.0
-        self.level[mask] = level[mask]
-        self.target[mask] = level[mask]
-        self.switch_elapsed[mask] = 0.0
-        self.contact[mask] = np.broadcast_to(np.asarray(initial_contact, dtype=bool), (n,))[mask]
-        self.contact_angle[mask] = 0.0
-        self.pending_command[mask] = 0.0
-        self.motor_torque[mask] = 0.0
-        self.switch_blocked[mask] = False
-        self.time[mask] = 0.0
-        self._noise_left[mask] = 0
+        rows = np.flatnonzero(mask)  # a few rows of a partial reset: index, not mask
+        self.state[rows] = 0.0
+        self.level[rows] = level[rows]
+        self.target[rows] = level[rows]
+        self.contact[rows] = np.broadcast_to(np.asarray(initial_contact, dtype=bool), (n,))[rows]
+        for array in (self.switch_elapsed, self.contact_angle, self.pending_command,
+                      self.motor_torque, self.time):  # fmt: skip
+            array[rows] = 0.0
+        self.switch_blocked[rows] = False
+        self._noise_left[rows] = 0
         self._noise_due = self._noisy
         if self.nonidealities.randomizes:
-            self._randomize(rngs, np.flatnonzero(mask), self.nonidealities.param_randomization)
+            self._randomize(rngs, rows, self.nonidealities.param_randomization)
 
     def _randomize(
         self, rngs: Sequence[np.random.Generator], rows: np.ndarray, fraction: float

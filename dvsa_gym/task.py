@@ -473,9 +473,11 @@ class Task:
         )
         return out
 
-    def info(self) -> dict[str, np.ndarray]:
-        """Physical truth in SI units, arrays of shape (N,) (keys documented in docs/env.md)."""
-        torque, deflection, stiffness, time_s, torque_ref, motor_torque = self.truth()
+    def info(self, truth: np.ndarray | None = None) -> dict[str, np.ndarray]:
+        """Physical truth in SI units, arrays of shape (N,) (keys documented in docs/env.md),
+        from ``truth`` (what :meth:`truth` returns now; computed if None)."""
+        truth = self.truth() if truth is None else truth
+        torque, deflection, stiffness, time_s, torque_ref, motor_torque = truth
         return {
             "time_s": time_s,
             "torque": torque,

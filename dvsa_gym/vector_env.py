@@ -19,7 +19,7 @@ from gymnasium.vector.utils import batch_space
 from dvsa_gym.env import action_space, observation_space, validate_action
 from dvsa_gym.params import DVSAParams, NonIdealities
 from dvsa_gym.scenarios import Scenario
-from dvsa_gym.task import MAX_STEPS_PER_EPISODE, Task, TaskConfig
+from dvsa_gym.task import MAX_STEPS_PER_EPISODE, TRUTH_KEYS, Task, TaskConfig
 
 
 class DVSATorqueVectorEnv(VectorEnv):
@@ -110,6 +110,15 @@ class DVSATorqueVectorEnv(VectorEnv):
             raise ResetNeeded("Cannot call env.step() before calling env.reset()")
         motor, level = validate_action(actions, self.num_envs, self.params.num_levels)
         task = self.task
+        if self.autoreset_mode == AutoresetMode.NEXT_STEP and not self._needs_reset.any():
+            # no row starts over: step, observation and truth in one compiled call
+            obs = np.empty((self.num_envs, self._observation_size), dtype=np.float32)
+            truth = np.empty((len(TRUTH_KEYS), self.num_envs))
+            reward, terminated, truncated = task.step_observe(motor, level, self._rngs, obs, truth)
+            if self.max_episode_steps is not None:  # Gymnasium's TimeLimit, per row
+                truncated |= task.step_count >= self.max_episode_steps
+            self._needs_reset = terminated | truncated
+            return obs, reward, terminated, truncated, task.info(truth)
         reward, terminated, truncated = task.step(motor, level)
         if self.max_episode_steps is not None:  # Gymnasium's TimeLimit, per row
             truncated |= task.step_count >= self.max_episode_steps

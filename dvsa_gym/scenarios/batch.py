@@ -89,11 +89,14 @@ class ScenarioBatch:
             }
             for side in ("motor", "load")
         }
-        self._requests_in_use = self._events_in_use = 0
-        self._disturbance_used = {side: np.zeros(disturbances, dtype=bool) for side in
-                                  self._disturbance}  # fmt: skip
-        self._disturbance_sine = {side: np.zeros(disturbances, dtype=bool) for side in
-                                  self._disturbance}  # fmt: skip
+        # The most requests and events of any row, and which disturbance columns (per side)
+        # some row has used and which held a sine, updated by every write (a column stays
+        # flagged once used: an unused flagged column only costs time, it adds exact zeros).
+        self._flags = (
+            np.zeros(2, dtype=np.int64),
+            np.zeros((2, disturbances), dtype=bool),
+            np.zeros((2, disturbances), dtype=bool),
+        )
 
     def set(self, rows: np.ndarray | Sequence[int], scenarios: Sequence[Scenario]) -> None:
         """Replace the scenarios of ``rows`` (int indices, or a boolean mask of length N).
@@ -175,30 +178,20 @@ class ScenarioBatch:
             (self._request_t, self._request_level),
             (self._event_t, self._event_on),
             tuple(tuple(d[side][k] for k in names) for side in ("motor", "load")),
+            self._flags,
         )
-        self._update_flags(rows)
+        self._update_flags()
 
-    def _update_flags(self, rows: np.ndarray) -> None:
-        """Which schedule columns are in use, updated with the rows just written (a column
-        stays flagged once used: an unused flagged column only costs time, it adds exact
-        zeros)."""
+    def _update_flags(self) -> None:
+        """The schedule columns in use (from ``_flags``, which the writer keeps up to date)."""
         c = self._coefficients
         self._flat = [c[i].reshape(-1) for i in range(_NUM_COEFFICIENTS)]
-        self._requests_in_use = max(
-            self._requests_in_use, int(np.isfinite(self._request_t[:, rows]).any(axis=1).sum())
-        )
-        self._events_in_use = max(
-            self._events_in_use, int(np.isfinite(self._event_t[:, rows]).any(axis=1).sum())
-        )
-        self._disturbance_columns = {}
-        for side, arrays in self._disturbance.items():
-            used = self._disturbance_used[side]
-            sine = self._disturbance_sine[side]
-            used |= (arrays["end"][:, rows] > arrays["start"][:, rows]).any(axis=1)
-            sine |= (arrays["omega"][:, rows] != 0.0).any(axis=1)
-            self._disturbance_columns[side] = [
-                (j, bool(sine[j])) for j in range(len(used)) if used[j]
-            ]
+        in_use, used, sine = self._flags
+        self._requests_in_use, self._events_in_use = int(in_use[0]), int(in_use[1])
+        self._disturbance_columns = {
+            side: [(j, bool(sine[k, j])) for j in range(used.shape[1]) if used[k, j]]
+            for k, side in enumerate(("motor", "load"))
+        }
 
     # ------------------------------------------------------------------ queries
     @property

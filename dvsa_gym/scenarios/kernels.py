@@ -217,7 +217,9 @@ def _eq_s5(t, piece):
 
 
 @njit(cache=True, error_model="numpy")
-def write_rows(rows, table, caps, header, piece_start, coefficients, requests, events, sides):
+def write_rows(
+    rows, table, caps, header, piece_start, coefficients, requests, events, sides, flags
+):
     """Write table rows into the batch arrays of ``rows`` (row r of ``table`` is batch row
     ``rows[r]``). The arrays: ``header`` = (duration, initial_level, initial_contact) (N,)
     each; ``piece_start`` (P + 1, N) and ``coefficients`` (6, N, P + 1) (see
@@ -236,8 +238,11 @@ def write_rows(rows, table, caps, header, piece_start, coefficients, requests, e
 
     A disturbance is A sin(omega t + phase) on [t_0, t_0 + duration): a sine has omega = 2 pi f
     and phase = phi - omega t_0, a step omega = 0 and phase = pi / 2 (sin = 1 exactly).
-    The caller makes the arrays wide enough (pieces <= 2 S per row).
+    The caller makes the arrays wide enough (pieces <= 2 S per row). ``flags`` = (in_use (2,):
+    the most requests and events of any row written so far, used (2, D'): which disturbance
+    columns of each side some row has used, sine (2, D'): which held a sine) are updated.
     """
+    in_use, used, sine = flags
     duration, initial_level, initial_contact = header
     request_t, request_level = requests
     event_t, event_on = events
@@ -316,6 +321,8 @@ def write_rows(rows, table, caps, header, piece_start, coefficients, requests, e
                 current[:] = tail
                 p += 1
 
+        in_use[0] = max(in_use[0], num_requests)
+        in_use[1] = max(in_use[1], num_events)
         request_t[:, i] = math.inf
         request_level[:, i] = 0
         for j in range(num_requests):
@@ -343,7 +350,9 @@ def write_rows(rows, table, caps, header, piece_start, coefficients, requests, e
                 start[column, i] = t0
                 stop[column, i] = t0 + row[k + 6]
                 amplitude[column, i] = row[k + 3]
+                used[side, column] = True
                 if int(row[k + 1]) == 1:  # sine
+                    sine[side, column] = True
                     w = _TWO_PI * row[k + 4]
                     omega[column, i] = w
                     phase[column, i] = row[k + 5] - w * t0
