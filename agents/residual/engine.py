@@ -11,18 +11,62 @@ from typing import Any
 
 import numpy as np
 from gymnasium.utils import seeding
+from numba import njit
 
 from agents.classical import make_controller
 from agents.residual.config import ResidualConfig
 from agents.residual.features import features
 from agents.residual.shaping import AppliedResidual
-from dvsa_gym.task import Task
+from dvsa_gym.task import TRUTH_KEYS, Task
 
 CONTROL_METRICS_KEY = "control_metrics"
 """The ``info`` key of an ended episode's control metrics: ``return`` (the sum of the agent's
 rewards), ``iae`` [Nm s], ``max_abs_error`` [Nm], ``refused_switches`` and ``steps`` (control
 periods). Our own key: ``episode``, ``_episode``, ``final_obs``, ``final_info`` and
 ``TimeLimit.truncated`` belong to Gymnasium's and stable-baselines3's wrappers and vector envs."""
+
+
+TORQUE_ROW = TRUTH_KEYS.index("torque")
+REFERENCE_ROW = TRUTH_KEYS.index("torque_ref")
+"""Rows of ``Task.truth`` read by the episode statistics: the true torque and the reference."""
+
+
+@njit(cache=True, error_model="numpy")
+def accumulate_period(
+    reward,
+    term,
+    trunc,
+    torque,
+    torque_ref,
+    switch_blocked,
+    control_period,
+    alive,
+    total,
+    terminated,
+    truncated,
+    iae,
+    max_abs_error,
+    refused_switches,
+    steps,
+):
+    """One control period of a decision, for every row still ``alive`` in it: the reward sum
+    (``total``, averaged by Eq. RL3), the control metrics (:data:`CONTROL_METRICS_KEY`) with
+    the error e = |tau - tau_ref| of the true torque (``iae`` += e T, ``max_abs_error``,
+    ``refused_switches``, ``steps``), and the ends: ``terminated`` |= term, ``truncated`` |=
+    trunc and not term; a row that ends is not alive for the rest of the decision. All
+    arrays (N,), updated in place."""
+    for i in range(alive.shape[0]):
+        live = alive[i]
+        error = abs(torque[i] - torque_ref[i])
+        total[i] += reward[i] if live else 0.0
+        iae[i] += error * control_period if live else 0.0
+        if live:
+            max_abs_error[i] = np.maximum(max_abs_error[i], error)
+            refused_switches[i] += switch_blocked[i]
+            steps[i] += 1
+            terminated[i] |= term[i]
+            truncated[i] |= trunc[i] and not term[i]
+            alive[i] = not (term[i] or trunc[i])
 
 
 class ResidualEngine:
@@ -64,6 +108,8 @@ class ResidualEngine:
         self.previous_action = np.zeros(num_envs)
         self.applied = AppliedResidual(config, num_envs)
         self._episode_stats = self._zero_stats(num_envs)
+        self._truth = np.empty((len(TRUTH_KEYS), num_envs))
+        """The task's physical truth after the latest control period (``Task.truth`` rows)."""
 
     @staticmethod
     def _zero_stats(n: int) -> dict[str, np.ndarray]:
@@ -140,21 +186,33 @@ class ResidualEngine:
         truncated = np.zeros(n, dtype=bool)
         dt = cfg.control_period
         stats = self._episode_stats
+        truth = self._truth
+        task, sim = self.task, self.task.sim
         for _ in range(cfg.substeps):
             u = self.base_command + tau_s * self.applied(action, self.base)  # Eq. (RL1)
-            reward, term, trunc = self.task.step(u / p.motor_torque_limit, self.base_level)
-            error = np.abs(self.task.sim.torque - self.task.torque_reference()[:, 0])
-            total += np.where(alive, reward, 0.0)
-            stats["iae"] += np.where(alive, error * dt, 0.0)
-            stats["max_abs_error"] = np.where(
-                alive, np.maximum(stats["max_abs_error"], error), stats["max_abs_error"]
+            obs = np.empty((n, self.layout.size))
+            # step, observation and truth (true torque, reference) in one compiled call
+            reward, term, trunc = task.step_observe(
+                u / p.motor_torque_limit, self.base_level, self._rngs, obs, truth
             )
-            stats["refused_switches"] += alive & self.task.sim.switch_blocked
-            stats["steps"] += alive
-            terminated |= term & alive
-            truncated |= trunc & alive & ~term
-            alive &= ~(term | trunc)
-            self.obs = self.task.observation(self._rngs)
+            accumulate_period(
+                reward,
+                term,
+                trunc,
+                truth[TORQUE_ROW],
+                truth[REFERENCE_ROW],
+                sim.switch_blocked,
+                dt,
+                alive,
+                total,
+                terminated,
+                truncated,
+                stats["iae"],
+                stats["max_abs_error"],
+                stats["refused_switches"],
+                stats["steps"],
+            )
+            self.obs = obs
             self._plan_base()
         mean_reward = total / cfg.substeps - cfg.residual_penalty * action**2  # Eq. (RL3)
         stats["return"] += mean_reward
