@@ -108,6 +108,7 @@ class ResidualEngine:
         self.previous_action = np.zeros(num_envs)
         self.applied = AppliedResidual(config, num_envs)
         self._episode_stats = self._zero_stats(num_envs)
+        self._level_stiffness = np.asarray(self.params.level_stiffness, dtype=np.float64)
         self._truth = np.empty((len(TRUTH_KEYS), num_envs))
         """The task's physical truth after the latest control period (``Task.truth`` rows)."""
 
@@ -160,6 +161,7 @@ class ResidualEngine:
             self.layout,
             self.base,
             self.applied.observed_lowpass,
+            self._level_stiffness,
         )
 
     def step(

@@ -3,9 +3,11 @@ controller's state (docs/residual.md)."""
 
 from __future__ import annotations
 
+import functools
 from typing import TYPE_CHECKING, Any
 
 import numpy as np
+from numba import njit
 
 from agents.classical.controller import SWITCH, UNLOAD
 from dvsa_gym.observation import ObservationLayout
@@ -60,35 +62,125 @@ def features(
     layout: ObservationLayout,
     base: Any = None,
     lowpass: np.ndarray | None = None,
+    level_stiffness: np.ndarray | None = None,
 ) -> np.ndarray:
     """Eq. (RL2): the agent's scaled observation (N, 25) from the env observation (N, 13) and
     the base controller's own state (its prefiltered torque target and supervisor phase); with
-    ``lowpass`` (the high-pass on), m of Eq. (RL4) is a 26th entry."""
+    ``lowpass`` (the high-pass on), m of Eq. (RL4) is a 26th entry. ``level_stiffness``, if
+    given, is ``np.asarray(params.level_stiffness)`` computed once by the caller (it is
+    rebuilt from ``params`` on every call otherwise). One compiled pass,
+    :func:`fill_features`."""
+    obs = np.asarray(obs, dtype=np.float64)
     n = obs.shape[0]
     out = np.zeros((n, len(FEATURE_NAMES) + (lowpass is not None)), dtype=np.float32)
-    ref = obs[:, layout.torque_ref]
-    level = np.clip(
-        np.rint(obs[:, layout.stiffness_level]).astype(np.intp), 0, params.num_levels - 1
+    if level_stiffness is None:
+        level_stiffness = np.asarray(params.level_stiffness, dtype=np.float64)
+    has_base = base is not None
+    fill_features(
+        out,
+        obs,
+        _columns(layout),
+        level_stiffness,
+        np.asarray(base_command, dtype=np.float64).reshape(n),
+        float(params.motor_torque_limit),
+        np.asarray(previous_action, dtype=np.float64).reshape(n),
+        has_base,
+        base.last_target if has_base else _NO_FLOATS,
+        base.phase if has_base else _NO_PHASES,
+        _NO_FLOATS if lowpass is None else lowpass,
     )
-    stiffness = np.asarray(params.level_stiffness)[level]
-    out[:, 0] = ref / 5.0
-    out[:, 1:5] = obs[:, layout.preview] - ref[:, None]
-    out[:, 5] = ref - obs[:, layout.torque]
-    out[:, 6] = obs[:, layout.torque] / 5.0
-    out[:, 7] = stiffness * obs[:, layout.deflection_rate] / 1000.0
-    out[:, 8] = obs[:, layout.motor_velocity] / 100.0
-    out[:, 9] = obs[:, layout.load_velocity] / 10.0
-    out[np.arange(n), 10 + np.minimum(level, 3)] = 1.0
-    out[:, 14] = obs[:, layout.requested_level] != obs[:, layout.stiffness_level]
-    out[:, 15] = obs[:, layout.switch_progress]
-    out[:, 16] = base_command / params.motor_torque_limit
-    out[:, 17] = previous_action
-    if base is not None:
-        out[:, 18] = base.last_target - obs[:, layout.torque]
-        out[:, 19] = base.phase == UNLOAD
-        out[:, 20] = base.phase == SWITCH
-    out[:, 21:25] = out[:, 10:14] * out[:, 16:17]
-    if lowpass is not None:
-        out[:, 25] = lowpass
-    np.clip(out, -10.0, 10.0, out=out)
     return out
+
+
+_NO_FLOATS = np.zeros(0)
+_NO_PHASES = np.zeros(0, dtype=np.int8)
+"""Stand-ins for the base controller's arrays and m when there are none (one compiled
+signature)."""
+
+
+@functools.lru_cache(maxsize=16)
+def _columns(layout: ObservationLayout) -> np.ndarray:
+    """The observation columns :func:`fill_features` reads: (torque_ref, first preview, torque,
+    deflection rate, motor velocity, load velocity, stiffness level, requested level, switch
+    progress)."""
+    if layout.num_preview != NUM_PREVIEW:
+        raise ValueError(
+            f"the residual observation (Eq. RL2) needs {NUM_PREVIEW} preview horizons, got "
+            f"{layout.num_preview} ({layout.preview_times})"
+        )
+    return np.array(
+        (
+            layout.torque_ref,
+            layout.preview.start,
+            layout.torque,
+            layout.deflection_rate,
+            layout.motor_velocity,
+            layout.load_velocity,
+            layout.stiffness_level,
+            layout.requested_level,
+            layout.switch_progress,
+        ),
+        dtype=np.intp,
+    )
+
+
+NUM_PREVIEW = 4
+"""Preview horizons in Eq. (RL2) (entries 1-4 of :data:`FEATURE_NAMES`)."""
+
+
+@njit(cache=True, error_model="numpy")
+def fill_features(
+    out,
+    obs,
+    columns,
+    level_stiffness,
+    base_command,
+    motor_torque_limit,
+    previous_action,
+    has_base,
+    last_target,
+    phase,
+    lowpass,
+):
+    """Eq. (RL2) for every row into ``out`` (N, 25 or 26) float32, zero on entry: the entries
+    of :data:`FEATURE_NAMES` in their order (the stiffness K^ of the measured level, clipped to
+    [0, L - 1], scales the deflection rate; the level one-hot and the per-level base command
+    use level min(level, 3)); with ``has_base`` entries 18-20 from the base controller's
+    ``last_target`` tau_d and ``phase``; m of Eq. (RL4) from ``lowpass`` as entry 25 when
+    ``out`` has 26 columns; then every entry clipped to [-10, 10]."""
+    ref_col, preview_col, torque_col, rate_col = columns[0], columns[1], columns[2], columns[3]
+    motor_col, load_col, level_col, requested_col = columns[4], columns[5], columns[6], columns[7]
+    progress_col = columns[8]
+    top = level_stiffness.shape[0] - 1
+    size = out.shape[1]
+    for i in range(out.shape[0]):
+        ref = obs[i, ref_col]
+        torque = obs[i, torque_col]
+        level = min(max(int(np.rint(obs[i, level_col])), 0), top)
+        out[i, 0] = ref / 5.0
+        for k in range(NUM_PREVIEW):
+            out[i, 1 + k] = obs[i, preview_col + k] - ref
+        out[i, 5] = ref - torque
+        out[i, 6] = torque / 5.0
+        out[i, 7] = level_stiffness[level] * obs[i, rate_col] / 1000.0
+        out[i, 8] = obs[i, motor_col] / 100.0
+        out[i, 9] = obs[i, load_col] / 10.0
+        out[i, 10 + min(level, 3)] = 1.0
+        out[i, 14] = obs[i, requested_col] != obs[i, level_col]
+        out[i, 15] = obs[i, progress_col]
+        out[i, 16] = base_command[i] / motor_torque_limit
+        out[i, 17] = previous_action[i]
+        if has_base:
+            out[i, 18] = last_target[i] - torque
+            out[i, 19] = phase[i] == UNLOAD
+            out[i, 20] = phase[i] == SWITCH
+        for k in range(4):
+            out[i, 21 + k] = out[i, 10 + k] * out[i, 16]
+        if size > len(FEATURE_NAMES):
+            out[i, 25] = lowpass[i]
+        for k in range(size):
+            value = out[i, k]
+            if value < -10.0:
+                out[i, k] = -10.0
+            elif value > 10.0:
+                out[i, k] = 10.0
