@@ -54,6 +54,7 @@ from collections.abc import Sequence
 from dataclasses import asdict, dataclass
 
 import numpy as np
+from numba import njit
 
 from agents.classical.controller import Controller, Signals
 from agents.classical.gains import load_gains
@@ -222,50 +223,115 @@ class DRC(Controller):
         return self.scheduled(self._tables["prefilter_bandwidth"])
 
     def _law(self, s: Signals) -> np.ndarray:
-        K = s.stiffness
+        """Eqs. (C3)-(C7) (and the integral action of ``drc-i``) for every row in one compiled
+        pass, :func:`drc_law`."""
         k1 = self.scheduled(self._tables["k1"])
         k2 = self.scheduled(self._tables["k2"])
-        epsilon = self.epsilon
-        th = self.theta_hat_unit
-        dth = self.theta_range_unit
-        # Eq. (C3): desired deflection and its derivatives from the prefiltered torque target.
-        z1d = s.target / K
-        z1d_rate = s.target_rate / K
-        z1d_acc = s.target_acceleration / K
-        e1 = s.deflection - z1d
-        z2d = z1d_rate - k1 * e1
-        e2 = s.deflection_rate - z2d
-        z2d_rate = z1d_acc - k1 * (s.deflection_rate - z1d_rate)  # Eq. (C5)
-        # Eq. (C6): model compensation u_a = -psi^T theta^ (theta_4^ = 0, free motion).
-        u_a = th[0] * z2d_rate + th[1] * K * s.deflection + th[2] * s.deflection_rate
-        u_a = u_a - th[3] * s.load_velocity
-        # Eq. (C7): bound h on the model error, regressor by regressor.
-        h = (
-            dth[0] * np.abs(z2d_rate)
-            + dth[1] * K * np.abs(s.deflection)
-            + dth[2] * np.abs(s.deflection_rate)
-            + dth[3] * np.abs(s.load_velocity)
-            + self.uncertainty.disturbance_bound
+        p_I = self.scheduled(self._tables["integral_pole"]) if self.integral else k1
+        n = k1.shape[0]
+        u = np.empty(n)
+        self.robust_gain = np.empty(n)
+        integral_torque = np.empty(n)
+        drc_law(
+            s.target,
+            s.target_rate,
+            s.target_acceleration,
+            s.deflection,
+            s.deflection_rate,
+            s.load_velocity,
+            s.torque,
+            s.stiffness,
+            s.switching,
+            k1,
+            k2,
+            p_I,
+            self.theta_hat_unit,
+            self.theta_range_unit,
+            float(self.epsilon),
+            float(self.robust_gain_max),
+            float(self.uncertainty.disturbance_bound),
+            self.integral,
+            float(self.motor_torque_limit),
+            self.control_period,
+            self.integral_torque,
+            integral_torque,
+            self.robust_gain,
+            u,
         )
-        k_s = np.minimum(h * h / (4.0 * max(epsilon, 1e-300)), self.robust_gain_max)
-        self.robust_gain = k_s
-        u = u_a - (k2 + k_s) * e2
         if self.integral:
-            p_I = self.scheduled(self._tables["integral_pole"])
-            delta = self.uncertainty.disturbance_bound
-            k_s0 = min(delta * delta / (4.0 * max(epsilon, 1e-300)), self.robust_gain_max)
-            k_I = p_I * k1 * (k2 + k_s0) / K
-            error = s.torque - s.target
-            u = u + self.integral_torque
-            limit = self.motor_torque_limit
-            # Frozen while saturated in the error's direction (anti-windup) and while the
-            # stiffness moves: the stage jumps of a switch are not the constant mismatch the
-            # integral is there to remove, and winding up on them costs a slow recovery.
-            winding_up = ((u >= limit) & (error < 0)) | ((u <= -limit) & (error > 0))
-            winding_up = winding_up | s.switching
-            self.integral_torque = np.where(
-                winding_up,
-                self.integral_torque,
-                np.clip(self.integral_torque - self.control_period * k_I * error, -limit, limit),
-            )
+            self.integral_torque = integral_torque
         return u
+
+
+@njit(cache=True, error_model="numpy")
+def drc_law(
+    target,
+    target_rate,
+    target_acceleration,
+    deflection,
+    deflection_rate,
+    load_velocity,
+    torque,
+    K,
+    switching,
+    k1,
+    k2,
+    p_I,
+    th,
+    dth,
+    epsilon,
+    robust_gain_max,
+    disturbance_bound,
+    integral,
+    limit,
+    T,
+    integral_torque,
+    next_integral_torque,
+    robust_gain,
+    u,
+):
+    """DRC's motor torque u (before the motor limit) of every row into ``u`` (N,):
+    Eq. (C3) z_1d = tau_d / K^ and its derivatives, e_1, z_2d, e_2; Eq. (C5) z_2d'; Eq. (C6)
+    u = u_a - (k_2 + k_s) e_2 with u_a = -psi^T theta^ (``th``: theta^ at K = 1 Nm/rad) and
+    k_s = min(h^2 / (4 epsilon), k_s,max) into ``robust_gain``, h of Eq. (C7) (``dth``:
+    theta_max - theta_min at K = 1 Nm/rad, ``disturbance_bound`` delta). With ``integral``
+    (``drc-i``): u += u_I, and u_I <- clip(u_I - T k_I (tau^ - tau_d), -limit, limit) into
+    ``next_integral_torque`` with k_I = p_I k_1 (k_2 + k_s0) / K^, frozen while saturated in
+    the error's direction and while ``switching``. The arithmetic is NumPy's, in its order."""
+    eps = max(epsilon, 1e-300)
+    k_s0 = min(disturbance_bound * disturbance_bound / (4.0 * eps), robust_gain_max)
+    for i in range(u.shape[0]):
+        Ki = K[i]
+        z1 = deflection[i]
+        z2 = deflection_rate[i]
+        w_l = load_velocity[i]
+        z1d = target[i] / Ki
+        z1d_rate = target_rate[i] / Ki
+        z1d_acc = target_acceleration[i] / Ki
+        e1 = z1 - z1d
+        z2d = z1d_rate - k1[i] * e1
+        e2 = z2 - z2d
+        z2d_rate = z1d_acc - k1[i] * (z2 - z1d_rate)  # Eq. (C5)
+        u_a = th[0] * z2d_rate + th[1] * Ki * z1 + th[2] * z2  # Eq. (C6)
+        u_a = u_a - th[3] * w_l
+        h = (  # Eq. (C7)
+            dth[0] * abs(z2d_rate)
+            + dth[1] * Ki * abs(z1)
+            + dth[2] * abs(z2)
+            + dth[3] * abs(w_l)
+            + disturbance_bound
+        )
+        k_s = np.minimum(h * h / (4.0 * eps), robust_gain_max)
+        robust_gain[i] = k_s
+        ui = u_a - (k2[i] + k_s) * e2
+        if integral:
+            k_I = p_I[i] * k1[i] * (k2[i] + k_s0) / Ki
+            error = torque[i] - target[i]
+            ui = ui + integral_torque[i]
+            winding_up = (ui >= limit and error < 0) or (ui <= -limit and error > 0)
+            if winding_up or switching[i]:
+                next_integral_torque[i] = integral_torque[i]
+            else:
+                moved = integral_torque[i] - T * k_I * error
+                next_integral_torque[i] = np.minimum(np.maximum(moved, -limit), limit)
+        u[i] = ui
