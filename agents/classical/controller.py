@@ -28,9 +28,13 @@ infer the torque) is the scheduling variable: gains are interpolated in log K be
 
 from __future__ import annotations
 
+import functools
+import math
 from dataclasses import dataclass
+from types import SimpleNamespace
 
 import numpy as np
+from numba import njit
 
 from agents.classical.prefilter import ReferencePrefilter
 from dvsa_gym.observation import ObservationLayout
@@ -177,13 +181,16 @@ class Controller:
         size = self.layout.size
         if obs.ndim != 2 or obs.shape[1] != size:
             raise ValueError(f"obs must have shape (N, {size}), got {obs.shape}")
+        columns = _observation_columns(self.layout)
+        top = self.params.num_levels - 1
+        if observation_is_valid(obs, columns.stiffness_level, columns.requested_level, top):
+            return obs  # one compiled pass; the checks below find what is wrong and say it
         if not np.isfinite(obs).all():
             row, col = np.argwhere(~np.isfinite(obs))[0]
             raise ValueError(
                 f"obs entry {self.layout.names()[col]!r} (index {col}) of row {row} is "
                 f"{obs[row, col]}; every entry must be finite"
             )
-        top = self.params.num_levels - 1
         for index in (self.layout.stiffness_level, self.layout.requested_level):
             level = obs[:, index]
             if level.min() < -0.01 or level.max() > top + 0.01:
@@ -210,18 +217,28 @@ class Controller:
                     "reset(num_envs) first"
                 )
             self.reset(n)
-        L = self.layout
+        L = _observation_columns(self.layout)
         p = self.params
         reference = obs[:, L.torque_ref]
-        level = np.rint(obs[:, L.stiffness_level]).astype(np.intp)
-        requested = np.rint(obs[:, L.requested_level]).astype(np.intp)
         progress = obs[:, L.switch_progress]
         deflection = obs[:, L.deflection]
-        switching = progress > 0.0
+        deflection_rate = obs[:, L.deflection_rate]
+        torque = obs[:, L.torque]
+        # level and request, switch state, K^ of the level, and whether the supervisor or a
+        # (re)start has work in this period, in one compiled pass
+        level, requested, switching, K_level, any_switching, supervise, fresh = read_levels(
+            obs,
+            L.stiffness_level,
+            L.requested_level,
+            L.switch_progress,
+            self.level_stiffness,
+            self.phase,
+            self._started,
+            self._resume,
+        )
 
         # Scheduling stiffness K^: the same stage the sensor uses (dynamics.stage_stiffness).
-        K_level = self.level_stiffness[level]
-        if switching.any():
+        if any_switching:
             self.switch_target = np.where(
                 switching & (self.phase != SWITCH), requested, self.switch_target
             )
@@ -234,28 +251,28 @@ class Controller:
             stiffness = K_level
             self._schedule_at = (level, None)
 
-        if switching.any() or (requested != level).any() or self.phase.any():
+        if supervise:
             reference_in = self._supervise(
                 reference,
                 level,
                 requested,
                 switching,
-                self._quiet(deflection, obs[:, L.deflection_rate]),
-                obs[:, L.torque],
+                self._quiet(deflection, deflection_rate),
+                torque,
             )
+            fresh = bool((~self._started | self._resume).any())  # the supervisor may resume
         else:  # every row tracks and nothing is requested: the supervisor has nothing to do
             reference_in = reference
 
-        fresh = ~self._started | self._resume
-        if fresh.any():  # bumpless (re)start of the target at the measured torque
-            self.prefilter.reset(obs[:, L.torque], fresh)
+        if fresh:  # bumpless (re)start of the target at the measured torque
+            self.prefilter.reset(torque, ~self._started | self._resume)
             self._started[:] = True
             self._resume[:] = False
         bandwidth = self._prefilter_bandwidth(stiffness)
         signals = Signals(
-            torque=obs[:, L.torque],
+            torque=torque,
             deflection=deflection,
-            deflection_rate=obs[:, L.deflection_rate],
+            deflection_rate=deflection_rate,
             motor_velocity=obs[:, L.motor_velocity],
             load_velocity=obs[:, L.load_velocity],
             stiffness=stiffness,
@@ -266,17 +283,25 @@ class Controller:
         )
         self.last_target = signals.target
         """tau_d [Nm] (N,) used in the latest period (for logging)."""
-        motor = self._law(signals)
-        if not np.isfinite(motor).all():  # e.g. overflow of a diverging law: command nothing
-            motor = np.where(np.isfinite(motor), motor, 0.0)
-        limit = self.motor_torque_limit
-        motor = np.minimum(np.maximum(motor, -limit), limit)
+        motor = np.asarray(self._law(signals), dtype=np.float64)
         self.prefilter.step(reference_in, bandwidth)
-        quiet = self._quiet(deflection, obs[:, L.deflection_rate])
-        level_request = np.where(
-            (self.phase == SWITCH) & (switching | quiet), self.switch_target, level
+        level_request = np.empty(n, dtype=np.intp)
+        limited = np.empty(motor.shape)
+        finish_period(
+            motor,
+            float(self.motor_torque_limit),
+            deflection,
+            deflection_rate,
+            self._margin_deflection,
+            self.switch_rate_limit,
+            self.phase,
+            switching,
+            self.switch_target,
+            level,
+            limited,
+            level_request,
         )
-        return motor, level_request.astype(np.intp)
+        return limited, level_request
 
     def scheduled(self, table: np.ndarray) -> np.ndarray:
         """Value of a per-level ``table`` ((L,) or (L, N)) for each row in the current period:
@@ -437,3 +462,87 @@ def schedule(table: np.ndarray, level_stiffness: np.ndarray, stiffness: np.ndarr
     rows = np.arange(lo.size)
     a = table[lo, rows]
     return a if w is None else a + w * (table[lo + 1, rows] - a)
+
+
+@functools.lru_cache(maxsize=16)
+def _observation_columns(layout: ObservationLayout) -> SimpleNamespace:
+    """The column index of every entry of ``layout`` as plain ints (the layout's properties
+    recompute them on every access)."""
+    names = (
+        "torque_ref", "torque", "deflection", "deflection_rate", "motor_velocity",
+        "load_velocity", "stiffness_level", "requested_level", "switch_progress",
+    )  # fmt: skip
+    return SimpleNamespace(**{name: int(getattr(layout, name)) for name in names})
+
+
+@njit(cache=True, error_model="numpy")
+def observation_is_valid(obs, level_col, requested_col, top):
+    """True when ``obs`` (N >= 1 rows) passes :meth:`Controller.check_observation`: every entry
+    finite, both level columns within [-0.01, top + 0.01]."""
+    if obs.shape[0] == 0:
+        return False
+    for i in range(obs.shape[0]):
+        for j in range(obs.shape[1]):
+            if not math.isfinite(obs[i, j]):
+                return False
+        for col in (level_col, requested_col):
+            if obs[i, col] < -0.01 or obs[i, col] > top + 0.01:
+                return False
+    return True
+
+
+@njit(cache=True, error_model="numpy")
+def read_levels(
+    obs, level_col, requested_col, progress_col, level_stiffness, phase, started, resume
+):
+    """What :meth:`Controller.act` reads first, for every row of a checked ``obs``: (level,
+    requested level, switching = switch progress > 0, nominal K of the level, any row
+    switching, the supervisor has work (a row switching, with a pending request or not in
+    TRACK), a row (re)starts its prefilter (not started, or resuming))."""
+    n = obs.shape[0]
+    level = np.empty(n, dtype=np.intp)
+    requested = np.empty(n, dtype=np.intp)
+    switching = np.empty(n, dtype=np.bool_)
+    K_level = np.empty(n)
+    any_switching = False
+    supervise = False
+    fresh = False
+    for i in range(n):
+        level[i] = int(np.rint(obs[i, level_col]))
+        requested[i] = int(np.rint(obs[i, requested_col]))
+        switching[i] = obs[i, progress_col] > 0.0
+        K_level[i] = level_stiffness[level[i]]
+        any_switching |= switching[i]
+        supervise |= switching[i] or requested[i] != level[i] or phase[i] != TRACK
+        fresh |= not started[i] or resume[i]
+    return level, requested, switching, K_level, any_switching, supervise, fresh
+
+
+@njit(cache=True, error_model="numpy")
+def finish_period(
+    motor,
+    limit,
+    deflection,
+    deflection_rate,
+    margin_deflection,
+    rate_limit,
+    phase,
+    switching,
+    switch_target,
+    level,
+    limited,
+    level_request,
+):
+    """The end of :meth:`Controller.act` for every row: the law's ``motor`` torque, a
+    non-finite one replaced by 0 (a diverging law commands nothing), within +/- ``limit`` into
+    ``limited``; the level request into ``level_request``: the switch target for a row in
+    SWITCH whose switch runs or whose joint is quiet (:meth:`Controller._quiet`: |z_1| <
+    ``margin_deflection`` and |z_2| < ``rate_limit``), else its level."""
+    for i in range(motor.shape[0]):
+        u = motor[i] if math.isfinite(motor[i]) else 0.0
+        limited[i] = np.minimum(np.maximum(u, -limit), limit)
+        quiet = abs(deflection[i]) < margin_deflection and abs(deflection_rate[i]) < rate_limit
+        if phase[i] == SWITCH and (switching[i] or quiet):
+            level_request[i] = switch_target[i]
+        else:
+            level_request[i] = level[i]
