@@ -6,6 +6,7 @@ and the validator all drive it.
 
 from __future__ import annotations
 
+import math
 from collections.abc import Sequence
 from typing import Any
 
@@ -32,6 +33,17 @@ REFERENCE_ROW = TRUTH_KEYS.index("torque_ref")
 
 
 @njit(cache=True, error_model="numpy")
+def clip_action(action, out):
+    """The agent's a of Eq. (RL1) clipped to [-1, 1] into ``out`` (N,); False (and ``out``
+    unfinished) when an entry is not finite."""
+    for i in range(action.shape[0]):
+        if not math.isfinite(action[i]):
+            return False
+        out[i] = np.minimum(np.maximum(action[i], -1.0), 1.0)
+    return True
+
+
+@njit(cache=True, error_model="numpy")
 def accumulate_period(
     reward,
     term,
@@ -40,7 +52,7 @@ def accumulate_period(
     torque_ref,
     switch_blocked,
     control_period,
-    alive,
+    ended,
     total,
     terminated,
     truncated,
@@ -49,14 +61,14 @@ def accumulate_period(
     refused_switches,
     steps,
 ):
-    """One control period of a decision, for every row still ``alive`` in it: the reward sum
-    (``total``, averaged by Eq. RL3), the control metrics (:data:`CONTROL_METRICS_KEY`) with
-    the error e = |tau - tau_ref| of the true torque (``iae`` += e T, ``max_abs_error``,
-    ``refused_switches``, ``steps``), and the ends: ``terminated`` |= term, ``truncated`` |=
-    trunc and not term; a row that ends is not alive for the rest of the decision. All
-    arrays (N,), updated in place."""
-    for i in range(alive.shape[0]):
-        live = alive[i]
+    """One control period of a decision, for every row that has not ``ended`` earlier in it:
+    the reward sum (``total``, averaged by Eq. RL3), the control metrics
+    (:data:`CONTROL_METRICS_KEY`) with the error e = |tau - tau_ref| of the true torque
+    (``iae`` += e T, ``max_abs_error``, ``refused_switches``, ``steps``), and the ends:
+    ``terminated`` |= term, ``truncated`` |= trunc and not term; a row that ends here has
+    ``ended`` for the rest of the decision. All arrays (N,), updated in place."""
+    for i in range(ended.shape[0]):
+        live = not ended[i]
         error = abs(torque[i] - torque_ref[i])
         total[i] += reward[i] if live else 0.0
         iae[i] += error * control_period if live else 0.0
@@ -66,7 +78,19 @@ def accumulate_period(
             steps[i] += 1
             terminated[i] |= term[i]
             truncated[i] |= trunc[i] and not term[i]
-            alive[i] = not (term[i] or trunc[i])
+            ended[i] = term[i] or trunc[i]
+
+
+@njit(cache=True, error_model="numpy")
+def finish_decision(total, substeps, residual_penalty, action, episode_return, ended, out):
+    """Eq. (RL3) for every row into ``out`` (N,): the mean of the ``substeps`` control
+    periods' rewards minus c_a a^2, also added to ``episode_return``; True if a row ended."""
+    any_ended = False
+    for i in range(out.shape[0]):
+        out[i] = total[i] / substeps - residual_penalty * (action[i] * action[i])
+        episode_return[i] += out[i]
+        any_ended |= ended[i]
+    return any_ended
 
 
 class ResidualEngine:
@@ -176,14 +200,15 @@ class ResidualEngine:
         (the returned observation is their last one) until :meth:`reset_rows`.
         """
         action = np.asarray(action, dtype=np.float64).reshape(self.num_envs)
-        if not np.isfinite(action).all():
+        clipped = np.empty(self.num_envs)
+        if not clip_action(action, clipped):
             raise ValueError(f"residual action must be finite, got {action}")
-        action = np.clip(action, -1.0, 1.0)
+        action = clipped
         cfg, p = self.config, self.params
         tau_s = cfg.scale * p.motor_torque_limit
         n = self.num_envs
         total = np.zeros(n)
-        alive = np.ones(n, dtype=bool)
+        ended = np.zeros(n, dtype=bool)
         terminated = np.zeros(n, dtype=bool)
         truncated = np.zeros(n, dtype=bool)
         dt = cfg.control_period
@@ -205,7 +230,7 @@ class ResidualEngine:
                 truth[REFERENCE_ROW],
                 sim.switch_blocked,
                 dt,
-                alive,
+                ended,
                 total,
                 terminated,
                 truncated,
@@ -216,12 +241,14 @@ class ResidualEngine:
             )
             self.obs = obs
             self._plan_base()
-        mean_reward = total / cfg.substeps - cfg.residual_penalty * action**2  # Eq. (RL3)
-        stats["return"] += mean_reward
+        mean_reward = np.empty(n)
+        any_done = finish_decision(
+            total, cfg.substeps, cfg.residual_penalty, action, stats["return"], ended, mean_reward
+        )
         self.previous_action = action
-        done = terminated | truncated
         infos: list[dict[str, Any]] = [{} for _ in range(n)]
-        if done.any():
+        if any_done:
+            done = terminated | truncated
             final = self.agent_observation()
             for i in np.flatnonzero(done):
                 infos[i][CONTROL_METRICS_KEY] = {k: float(v[i]) for k, v in stats.items()}
