@@ -28,7 +28,6 @@ infer the torque) is the scheduling variable: gains are interpolated in log K be
 
 from __future__ import annotations
 
-import functools
 import math
 from dataclasses import dataclass
 from types import SimpleNamespace
@@ -174,6 +173,14 @@ class Controller:
         raise NotImplementedError
 
     # ------------------------------------------------------------------ core
+    def _columns(self) -> SimpleNamespace:
+        """The column of every entry of ``self.layout`` as plain ints (looked up again only
+        when ``layout`` is replaced)."""
+        cached = getattr(self, "_column_cache", None)
+        if cached is None or cached[0] is not self.layout:
+            cached = self._column_cache = (self.layout, _observation_columns(self.layout))
+        return cached[1]
+
     def check_observation(self, obs: np.ndarray) -> np.ndarray:
         """obs as a float (N, size) array; raises ValueError on a wrong shape, NaN/inf or a level
         outside [0, num_levels)."""
@@ -181,7 +188,7 @@ class Controller:
         size = self.layout.size
         if obs.ndim != 2 or obs.shape[1] != size:
             raise ValueError(f"obs must have shape (N, {size}), got {obs.shape}")
-        columns = _observation_columns(self.layout)
+        columns = self._columns()
         top = self.params.num_levels - 1
         if observation_is_valid(obs, columns.stiffness_level, columns.requested_level, top):
             return obs  # one compiled pass; the checks below find what is wrong and say it
@@ -217,7 +224,7 @@ class Controller:
                     "reset(num_envs) first"
                 )
             self.reset(n)
-        L = _observation_columns(self.layout)
+        L = self._columns()
         p = self.params
         reference = obs[:, L.torque_ref]
         progress = obs[:, L.switch_progress]
@@ -464,7 +471,6 @@ def schedule(table: np.ndarray, level_stiffness: np.ndarray, stiffness: np.ndarr
     return a if w is None else a + w * (table[lo + 1, rows] - a)
 
 
-@functools.lru_cache(maxsize=16)
 def _observation_columns(layout: ObservationLayout) -> SimpleNamespace:
     """The column index of every entry of ``layout`` as plain ints (the layout's properties
     recompute them on every access)."""
