@@ -68,6 +68,51 @@ def test_nan_residual_action_is_rejected():
         engine.step(np.array([np.nan]))
 
 
+def test_control_metrics_and_reward_follow_the_true_torque_of_every_control_period():
+    """The engine's episode metrics and Eq. (RL3)'s reward against a plain loop over the bare
+    Task (step, then the true torque and reference queried afresh): a decision holds its
+    action for 3 periods, and the 305-step episode ends inside a decision."""
+    from gymnasium.utils import seeding
+
+    from dvsa_gym.task import Task
+
+    config = ResidualConfig(base="none", decision_period=3e-4, random_duration=0.0305)
+    n, seeds = 2, [3, 4]
+    engine = ResidualEngine(config, n, seeds=seeds)
+    engine.reset()
+    task = Task(config.task_config(), n)
+    rngs = [seeding.np_random(s)[0] for s in seeds]
+    task.reset(rngs)
+    obs = task.observation(rngs)
+    dt, limit = config.control_period, task.params.motor_torque_limit
+    iae, peak, steps, total = np.zeros(n), np.zeros(n), np.zeros(n, int), np.zeros(n)
+    actions = np.random.default_rng(0).uniform(-0.2, 0.2, (200, n))
+    for action in actions:
+        _, reward, terminated, truncated, infos = engine.step(action, autoreset=False)
+        alive, summed = np.ones(n, dtype=bool), np.zeros(n)
+        for _ in range(config.substeps):
+            level = np.rint(obs[:, task.layout.requested_level]).astype(np.intp)
+            r, term, trunc = task.step(action * config.scale * limit / limit, level)
+            obs = task.observation(rngs)
+            error = np.abs(task.sim.torque - task.torque_reference()[:, 0])
+            summed += np.where(alive, r, 0.0)
+            iae += np.where(alive, error * dt, 0.0)
+            peak = np.where(alive, np.maximum(peak, error), peak)
+            steps += alive
+            alive &= ~(term | trunc)
+        np.testing.assert_array_equal(reward, summed / config.substeps)
+        total += reward
+        if (terminated | truncated).all():
+            break
+    assert truncated.all() and steps.tolist() == [305, 305]
+    for i, info in enumerate(infos):
+        metrics = info["control_metrics"]
+        assert metrics["steps"] == steps[i]
+        assert metrics["return"] == pytest.approx(total[i], rel=1e-12)
+        assert metrics["iae"] == pytest.approx(iae[i], rel=1e-12)
+        assert metrics["max_abs_error"] == peak[i]
+
+
 def test_bad_residual_config_names_the_field():
     with pytest.raises(ValueError, match="base"):
         ResidualConfig(base="lqr")
