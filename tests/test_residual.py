@@ -113,6 +113,61 @@ def test_control_metrics_and_reward_follow_the_true_torque_of_every_control_peri
         assert metrics["max_abs_error"] == peak[i]
 
 
+
+@pytest.mark.parametrize("lowpass", [False, True])
+def test_features_are_eq_rl2_entry_by_entry(lowpass):
+    """Eq. (RL2) written out with NumPy column by column (docs/residual.md), against
+    ``features`` on random observations with levels 0-3, entries beyond +/-10 and the base
+    controller's phases."""
+    from agents import make_controller
+    from agents.classical.controller import SWITCH, UNLOAD
+    from agents.residual import features
+    from dvsa_gym.observation import ObservationLayout
+    from dvsa_gym.params import DVSAParams
+
+    params, L, n = DVSAParams(), ObservationLayout(), 40
+    rng = np.random.default_rng(5)
+    obs = rng.normal(scale=20.0, size=(n, L.size))
+    obs[:, L.stiffness_level] = rng.integers(0, 4, n)
+    obs[:, L.requested_level] = rng.integers(0, 4, n)
+    obs[:, L.switch_progress] = rng.uniform(0, 1, n)
+    base = make_controller("drc-i", params)
+    base.reset(n)
+    base.last_target = rng.normal(size=n)
+    base.phase = rng.integers(0, 3, n).astype(np.int8)
+    u_base = rng.uniform(-1, 1, n) * params.motor_torque_limit
+    previous = rng.uniform(-1, 1, n)
+    m = rng.normal(size=n) if lowpass else None
+    out = features(obs, u_base, previous, params, L, base, m)
+
+    ref, torque = obs[:, L.torque_ref], obs[:, L.torque]
+    level = obs[:, L.stiffness_level].astype(int)
+    one_hot = np.eye(4)[level]
+    u = u_base / params.motor_torque_limit
+    columns = [
+        ref / 5.0,
+        *(obs[:, L.preview] - ref[:, None]).T,
+        ref - torque,
+        torque / 5.0,
+        np.asarray(params.level_stiffness)[level] * obs[:, L.deflection_rate] / 1000.0,
+        obs[:, L.motor_velocity] / 100.0,
+        obs[:, L.load_velocity] / 10.0,
+        *one_hot.T,
+        obs[:, L.requested_level] != obs[:, L.stiffness_level],
+        obs[:, L.switch_progress],
+        u,
+        previous,
+        base.last_target - torque,
+        base.phase == UNLOAD,
+        base.phase == SWITCH,
+        *(one_hot * u[:, None]).T,
+        *([m] if lowpass else []),
+    ]
+    expected = np.clip(np.stack(columns, axis=1).astype(np.float32), -10.0, 10.0)
+    assert out.dtype == np.float32 and out.shape == (n, 25 + lowpass)
+    np.testing.assert_allclose(out, expected, rtol=1e-6, atol=0)
+    assert (np.abs(out) == 10.0).any()  # the clip was exercised
+
 def test_bad_residual_config_names_the_field():
     with pytest.raises(ValueError, match="base"):
         ResidualConfig(base="lqr")
