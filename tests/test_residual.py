@@ -68,6 +68,106 @@ def test_nan_residual_action_is_rejected():
         engine.step(np.array([np.nan]))
 
 
+def test_control_metrics_and_reward_follow_the_true_torque_of_every_control_period():
+    """The engine's episode metrics and Eq. (RL3)'s reward against a plain loop over the bare
+    Task (step, then the true torque and reference queried afresh): a decision holds its
+    action for 3 periods, and the 305-step episode ends inside a decision."""
+    from gymnasium.utils import seeding
+
+    from dvsa_gym.task import Task
+
+    config = ResidualConfig(base="none", decision_period=3e-4, random_duration=0.0305)
+    n, seeds = 2, [3, 4]
+    engine = ResidualEngine(config, n, seeds=seeds)
+    engine.reset()
+    task = Task(config.task_config(), n)
+    rngs = [seeding.np_random(s)[0] for s in seeds]
+    task.reset(rngs)
+    obs = task.observation(rngs)
+    dt, limit = config.control_period, task.params.motor_torque_limit
+    iae, peak, steps, total = np.zeros(n), np.zeros(n), np.zeros(n, int), np.zeros(n)
+    actions = np.random.default_rng(0).uniform(-0.2, 0.2, (200, n))
+    for action in actions:
+        _, reward, terminated, truncated, infos = engine.step(action, autoreset=False)
+        alive, summed = np.ones(n, dtype=bool), np.zeros(n)
+        for _ in range(config.substeps):
+            level = np.rint(obs[:, task.layout.requested_level]).astype(np.intp)
+            r, term, trunc = task.step(action * config.scale * limit / limit, level)
+            obs = task.observation(rngs)
+            error = np.abs(task.sim.torque - task.torque_reference()[:, 0])
+            summed += np.where(alive, r, 0.0)
+            iae += np.where(alive, error * dt, 0.0)
+            peak = np.where(alive, np.maximum(peak, error), peak)
+            steps += alive
+            alive &= ~(term | trunc)
+        np.testing.assert_array_equal(reward, summed / config.substeps)
+        total += reward
+        if (terminated | truncated).all():
+            break
+    assert truncated.all() and steps.tolist() == [305, 305]
+    for i, info in enumerate(infos):
+        metrics = info["control_metrics"]
+        assert metrics["steps"] == steps[i]
+        assert metrics["return"] == pytest.approx(total[i], rel=1e-12)
+        assert metrics["iae"] == pytest.approx(iae[i], rel=1e-12)
+        assert metrics["max_abs_error"] == peak[i]
+
+
+
+@pytest.mark.parametrize("lowpass", [False, True])
+def test_features_are_eq_rl2_entry_by_entry(lowpass):
+    """Eq. (RL2) written out with NumPy column by column (docs/residual.md), against
+    ``features`` on random observations with levels 0-3, entries beyond +/-10 and the base
+    controller's phases."""
+    from agents import make_controller
+    from agents.classical.controller import SWITCH, UNLOAD
+    from agents.residual import features
+    from dvsa_gym.observation import ObservationLayout
+    from dvsa_gym.params import DVSAParams
+
+    params, L, n = DVSAParams(), ObservationLayout(), 40
+    rng = np.random.default_rng(5)
+    obs = rng.normal(scale=20.0, size=(n, L.size))
+    obs[:, L.stiffness_level] = rng.integers(0, 4, n)
+    obs[:, L.requested_level] = rng.integers(0, 4, n)
+    obs[:, L.switch_progress] = rng.uniform(0, 1, n)
+    base = make_controller("drc-i", params)
+    base.reset(n)
+    base.last_target = rng.normal(size=n)
+    base.phase = rng.integers(0, 3, n).astype(np.int8)
+    u_base = rng.uniform(-1, 1, n) * params.motor_torque_limit
+    previous = rng.uniform(-1, 1, n)
+    m = rng.normal(size=n) if lowpass else None
+    out = features(obs, u_base, previous, params, L, base, m)
+
+    ref, torque = obs[:, L.torque_ref], obs[:, L.torque]
+    level = obs[:, L.stiffness_level].astype(int)
+    one_hot = np.eye(4)[level]
+    u = u_base / params.motor_torque_limit
+    columns = [
+        ref / 5.0,
+        *(obs[:, L.preview] - ref[:, None]).T,
+        ref - torque,
+        torque / 5.0,
+        np.asarray(params.level_stiffness)[level] * obs[:, L.deflection_rate] / 1000.0,
+        obs[:, L.motor_velocity] / 100.0,
+        obs[:, L.load_velocity] / 10.0,
+        *one_hot.T,
+        obs[:, L.requested_level] != obs[:, L.stiffness_level],
+        obs[:, L.switch_progress],
+        u,
+        previous,
+        base.last_target - torque,
+        base.phase == UNLOAD,
+        base.phase == SWITCH,
+        *(one_hot * u[:, None]).T,
+        *([m] if lowpass else []),
+    ]
+    expected = np.clip(np.stack(columns, axis=1).astype(np.float32), -10.0, 10.0)
+    assert out.dtype == np.float32 and out.shape == (n, 25 + lowpass)
+    np.testing.assert_allclose(out, expected, rtol=1e-6, atol=0)
+    assert (np.abs(out) == 10.0).any()  # the clip was exercised
+
 def test_bad_residual_config_names_the_field():
     with pytest.raises(ValueError, match="base"):
         ResidualConfig(base="lqr")
