@@ -197,6 +197,8 @@ class Simulator:
     def _randomize(
         self, rngs: Sequence[np.random.Generator], rows: np.ndarray, fraction: float
     ) -> None:
+        if rows.size == 0:
+            return
         if self._G.shape[0] == 1:  # switch from the shared table to one table per joint
             n = self.num_envs
             self._G = np.repeat(self._G, n, axis=0)

@@ -285,6 +285,8 @@ class Task:
         n = self.num_envs
         mask = np.ones(n, dtype=bool) if mask is None else np.asarray(mask, dtype=bool)
         rows = np.flatnonzero(mask)
+        if rows.size == 0:
+            return
         column = self._column()  # before the step counts of ``rows`` go back to 0
         if self._fixed_scenarios is None:  # a generator: one table row per reset row
             name = self.config.scenario

@@ -315,3 +315,19 @@ def test_bad_vector_action_raises_naming_the_problem(action, match):
     vec.reset(seed=0)
     with pytest.raises(ValueError, match=match):
         vec.step(action)
+
+
+@pytest.mark.parametrize("nonidealities", ["realistic", "training"])
+def test_a_reset_of_no_rows_changes_nothing(nonidealities):
+    """Task.reset with an all-False mask (e.g. a partial reset where no episode ended) is a
+    no-op, also with randomized plants."""
+    task = Task(TaskConfig(nonidealities=nonidealities), num_envs=3)
+    rngs = [np.random.default_rng(s) for s in range(3)]
+    task.reset(rngs)
+    for _ in range(10):
+        task.step(np.full(3, 0.1), task.requested_level.copy())
+    before = (task.sim.state.copy(), task.step_count.copy(), task.scenarios)
+    task.reset(rngs, np.zeros(3, dtype=bool))
+    assert np.array_equal(task.sim.state, before[0])
+    assert np.array_equal(task.step_count, before[1])
+    assert task.scenarios == before[2]
