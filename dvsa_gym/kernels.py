@@ -32,9 +32,8 @@ The kernels take the simulator's arrays as tuples, in these orders (built by
   pending_command, motor_torque, switch_blocked, time), each (N,) after ``state``;
 - ``tables``: (transition (T, 2, S, 4, 7) = [A_d | B_d] per table, contact and stage,
   table_row (N,) = each row's table, true_stiffness (T, S) [Nm/rad], nominal_stiffness (S,));
-- ``noise``: (noise_blocks (N, B, 3): each row's block of standard normals for [z_1, w_m,
-  w_l], used last entry first, noise_left (N,): entries left in each row's block), see
-  :func:`measure_joints`;
+- ``noise``: (noise_ring (B, N, 3) standard normals for [z_1, w_m, w_l], noise_left (N,) entries
+  left in each row's block, slot of this reading in the ring), see :func:`place_noise`;
 - ``constants``: (gear_ratio, switch_threshold, switch_duration, num_levels, num_stages,
   actuation_delay, motor_saturation, torque_limit, no_load_speed, coulomb_friction,
   smoothing_speed, substeps, sim_period, control_period, deflection_noise_std,
@@ -51,6 +50,8 @@ from numba.extending import register_jitable
 
 TH_M, W_M, TH_L, W_L = 0, 1, 2, 3
 """State components x = [th_m, w_m, th_l, w_l] (same order as :mod:`dvsa_gym.dynamics`)."""
+PLACE_TILE = 32
+"""Rows per tile in :func:`place_noise` (32 blocks of 256 x 3 doubles = 192 KiB)."""
 TRANSPOSE_TILE = 64
 """Tile edge of :func:`transpose_into` (64 x 64 doubles = 32 KiB)."""
 SCHEDULE_TILE = 128
@@ -251,7 +252,7 @@ def measure_joints(out, columns, joints, noise, tables, constants):
     """
     state, level, target, switch_elapsed = joints[0], joints[1], joints[2], joints[3]
     nominal_stiffness = tables[3]
-    noise_blocks, noise_left = noise
+    noise_ring, noise_left, slot = noise
     gear_ratio, switch_duration = constants[0], constants[2]
     num_levels, num_stages = constants[3], constants[4]
     deflection_noise_std, velocity_noise_std, resolution = constants[14:17]
@@ -270,11 +271,10 @@ def measure_joints(out, columns, joints, noise, tables, constants):
         omega_l = state[i, W_L]
         if noisy:
             noise_left[i] -= 1
-            entry = noise_left[i]  # the block's entries are used last first
-            exhausted += entry == 0
-            deflection = deflection + noise_blocks[i, entry, 0] * deflection_noise_std
-            omega_m = omega_m + noise_blocks[i, entry, 1] * velocity_noise_std
-            omega_l = omega_l + noise_blocks[i, entry, 2] * velocity_noise_std
+            exhausted += noise_left[i] == 0
+            deflection = deflection + noise_ring[slot, i, 0] * deflection_noise_std
+            omega_m = omega_m + noise_ring[slot, i, 1] * velocity_noise_std
+            omega_l = omega_l + noise_ring[slot, i, 2] * velocity_noise_std
         if resolution > 0.0:
             deflection = np.rint(deflection * (1.0 / resolution)) * resolution
         stage = current_stage(
@@ -286,6 +286,23 @@ def measure_joints(out, columns, joints, noise, tables, constants):
         out[i, motor_col] = omega_m
         out[i, load_col] = omega_l
     return exhausted
+
+
+@njit(cache=True, error_model="numpy")
+def place_noise(noise_ring, blocks, rows, slot):
+    """Put fresh noise blocks (R, B, 3), drawn for ``rows`` at the reading in ring slot ``slot``,
+    into ``noise_ring`` (B, N, 3): the block's entries are used last first, so entry B - 1 - j
+    serves the j-th reading from now, which reads slot (slot + j) mod B. (Rows are copied in
+    tiles of PLACE_TILE so that both sides of this transpose stay in cache.)"""
+    size = noise_ring.shape[0]
+    for first in range(0, rows.shape[0], PLACE_TILE):
+        last = min(first + PLACE_TILE, rows.shape[0])
+        for j in range(size):
+            position = (slot + j) % size
+            for r in range(first, last):
+                i = rows[r]
+                for c in range(3):
+                    noise_ring[position, i, c] = blocks[r, size - 1 - j, c]
 
 
 @njit(cache=True, error_model="numpy")

@@ -118,11 +118,14 @@ class Simulator:
             float(ni.deflection_resolution),
         )
         # Sensor noise: row i draws a block of NOISE_BLOCK x 3 standard normals from its own
-        # Generator straight into its row of ``_noise_blocks`` when its last block is used up
-        # (and after a reset), and uses one entry per reading, last entry first.
+        # Generator when its last block is used up (and after a reset), and uses one entry per
+        # reading, last entry first. The entry of reading number m (all rows are read together)
+        # is kept in slot m % NOISE_BLOCK of the ring, so that a reading of all rows takes one
+        # contiguous slice whatever the phase of each row's block.
         self._noisy = ni.deflection_noise_std > 0.0 or ni.velocity_noise_std > 0.0
-        self._noise_blocks = np.zeros((n, self.NOISE_BLOCK, 3))
+        self._noise_ring = np.zeros((self.NOISE_BLOCK, n, 3))
         self._noise_left = np.zeros(n, dtype=np.intp)
+        self._readings = 0
         self._noise_due = self._noisy
         self.state = np.zeros((n, dynamics.STATE_DIM))
         self.level = np.zeros(n, dtype=np.intp)
@@ -156,7 +159,7 @@ class Simulator:
         return (self._G, self._table_row, self._K, self._nominal_K)
 
     def _noise(self) -> tuple:
-        return (self._noise_blocks, self._noise_left)
+        return (self._noise_ring, self._noise_left, self._readings % self.NOISE_BLOCK)
 
     # ------------------------------------------------------------------ reset
     def reset(
@@ -316,20 +319,22 @@ class Simulator:
     # ------------------------------------------------------------------ sensors
     def _refill_noise(self, rngs: Sequence[np.random.Generator]) -> None:
         """Before a reading: draw a fresh block of NOISE_BLOCK x 3 standard normals for every
-        row that used up its block, row i from ``rngs[i]``, straight into its row of the block
-        array (one Generator call per block keeps the single env fast)."""
+        row that used up its block, row i from ``rngs[i]`` (one Generator call per block keeps
+        the single env fast), and put it in the ring (:func:`dvsa_gym.kernels.place_noise`)."""
         if not self._noise_due:
             return
         rows = np.flatnonzero(self._noise_left == 0)
-        blocks = self._noise_blocks
-        for i in rows.tolist():
-            rngs[i].standard_normal(out=blocks[i])
+        blocks = np.empty((rows.size, self.NOISE_BLOCK, 3))
+        for block, i in zip(blocks, rows.tolist(), strict=True):
+            rngs[i].standard_normal(out=block)
+        kernels.place_noise(self._noise_ring, blocks, rows, self._readings % self.NOISE_BLOCK)
         self._noise_left[rows] = self.NOISE_BLOCK
         self._noise_due = False
 
     def _count_reading(self, exhausted: int) -> None:
         """After a reading of all rows: ``exhausted`` rows used up their noise block."""
         if self._noisy:
+            self._readings += 1
             self._noise_due = exhausted > 0
 
     def measure(self, rngs: Sequence[np.random.Generator]) -> Measurement:
