@@ -1,5 +1,5 @@
 """Specifications of the adaptive robust controller ``arc`` (agents/classical/arc.py,
-docs/controllers.md Eqs. C10-C17), checked on the bare model."""
+docs/controllers.md Eqs. C10-C19), checked on the bare model."""
 
 from __future__ import annotations
 
@@ -7,7 +7,14 @@ import numpy as np
 import pytest
 
 from agents import make_controller
-from agents.classical.arc import ARC, ESTIMATES, ARCSettings, parameter_bounds, sampled_loop_damping
+from agents.classical.arc import (
+    ARC,
+    ESTIMATES,
+    ARCSettings,
+    observer_gain,
+    parameter_bounds,
+    sampled_loop_damping,
+)
 from agents.classical.drc import DRC
 from agents.classical.rollout import simulate
 from dvsa_gym.observation import ObservationLayout, observe
@@ -76,7 +83,8 @@ def test_adaptation_keeps_every_estimate_inside_its_projection_bounds():
 
 
 def drc_equivalent(drc: DRC) -> ARC:
-    """ARC with DRC's gains and bounds, no adaptation, no friction or disturbance estimate."""
+    """ARC with DRC's gains and bounds, no adaptation, no friction or disturbance estimate, no
+    deflection observer (noise-free deflection assumed: G = 1 in Eq. C19)."""
     settings = ARCSettings(
         fraction=drc.uncertainty.fraction,
         friction_max=0.0,
@@ -84,6 +92,8 @@ def drc_equivalent(drc: DRC) -> ARC:
         remainder_bound=drc.uncertainty.disturbance_bound,
         adaptation_scale=0.0,
         prediction_horizon=0.0,
+        deflection_noise=0.0,
+        deflection_resolution=0.0,
     )
     return ARC(PARAMS, DT, drc.level_gains, drc.robust_gain_max, settings)
 
@@ -156,6 +166,43 @@ def test_sampled_e2_loop_damping_matches_its_roots(kappa, stable):
     elif stable:
         s = np.log(roots[0]) / DT
         assert zeta == pytest.approx(-s.real / abs(s), rel=1e-9)
+
+
+def test_observer_gain_is_the_steady_state_kalman_gain_of_scipys_riccati_solution():
+    """Eq. (C19) against SciPy's discrete algebraic Riccati equation for the scalar random walk
+    x[k] = x[k-1] + w, y = x + n (A = C = 1, Q = q, R = r)."""
+    from scipy.linalg import solve_discrete_are
+
+    settings = ARCSettings()
+    r = settings.deflection_noise**2 + settings.deflection_resolution**2 / 12
+    q = (DT * settings.rate_noise) ** 2
+    prior = solve_discrete_are(np.eye(1), np.eye(1), np.array([[q]]), np.array([[r]]))[0, 0]
+    assert observer_gain(settings, DT) == pytest.approx(prior / (prior + r), rel=1e-9)
+    noiseless = ARCSettings(deflection_noise=0.0, deflection_resolution=0.0)
+    assert observer_gain(noiseless, DT) == 1.0
+
+
+def test_deflection_observer_follows_a_noise_free_parabola_exactly_and_filters_white_noise():
+    """With z_2 linear in time the trapezoidal prior of Eq. (C18) is exact, so the estimate has
+    no lag; white noise of sigma_z on z_1 (z_2 clean) leaves sqrt(G / (2 - G)) sigma_z, the
+    variance of a first-order filter with gain G."""
+    controller = make_controller("arc", PARAMS, DT)
+    controller.reset(1)
+    steps = 4000
+    t = np.arange(steps) * DT
+    rate = 0.03 + 1.0 * t
+    deflection = 1e-3 + 0.03 * t + 0.5 * t**2
+    estimate = [controller.observe_deflection(deflection[[k]], rate[[k]])[0] for k in range(steps)]
+    np.testing.assert_allclose(estimate, deflection, rtol=0, atol=1e-14)
+    controller.reset(1)
+    sigma = controller.settings.deflection_noise
+    noisy = deflection + sigma * np.random.default_rng(0).standard_normal(steps)
+    error = (
+        np.array([controller.observe_deflection(noisy[[k]], rate[[k]])[0] for k in range(steps)])
+        - deflection
+    )
+    G = controller.observer_gain
+    assert np.std(error[500:]) == pytest.approx(sigma * np.sqrt(G / (2 - G)), rel=0.15)
 
 
 def test_settings_errors_name_the_field_and_range():

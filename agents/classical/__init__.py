@@ -36,7 +36,7 @@ def make_controller(
     Args:
         name: ``"pid"`` (one PID gain set), ``"gs"`` (gain-scheduled PID), ``"drc"``
             (Deterministic Robust Control), ``"drc-i"`` (DRC with integral action) or ``"arc"``
-            (Adaptive Robust Control, docs/controllers.md Eqs. C10-C17).
+            (Adaptive Robust Control, docs/controllers.md Eqs. C10-C19).
         params: nominal parameters (default: the ``paper`` preset).
         control_period: T [s].
         layout: observation index map (default: the env's default preview).

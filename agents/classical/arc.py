@@ -1,6 +1,6 @@
 """Adaptive Robust Control (B. Yao's ARC) of the joint torque on the strict-feedback model (M5).
 
-Derivation in docs/controllers.md, "ARC (Eqs. C10-C17)". DRC's structure (Eqs. C3-C5) with the
+Derivation in docs/controllers.md, "ARC (Eqs. C10-C19)". DRC's structure (Eqs. C3-C5) with the
 model compensation of Eq. (C6) made adaptive. With the measured z_1, z_2, w_m, x_2 = w_l and the
 nominal stiffness K^ of the current level or stage, the extended parameter vector and regressor
 
@@ -115,6 +115,15 @@ class ARCSettings:
     a light motor (docs/controllers.md, ARC, "Sampling (C15)")."""
     initial_friction: float = 0.0
     """F_c^(0) [Nm]: the nominal model has no friction."""
+    deflection_noise: float = 2.0e-6
+    """sigma_z [rad] the deflection observer (Eqs. C18, C19) assumes for the encoder pair's
+    white noise: the sensor's 2e-6 rad (docs/model.md, M10). 0 together with
+    ``deflection_resolution = 0`` turns the observer off (z_1^ = z_1)."""
+    deflection_resolution: float = 2.0 * np.pi / 2**23
+    """Delta [rad] of the load encoder (M10: 23 bit); enters Eq. (C19) as Delta^2 / 12."""
+    rate_noise: float = 1.0e-3
+    """sigma_v [rad/s] of the measured deflection rate z_2 = w_m / N - w_l: the velocity
+    sensors' 1e-3 rad/s on w_l (M10; w_m's noise enters divided by N = 20 and is neglected)."""
 
     def __post_init__(self) -> None:
         checks = {
@@ -129,6 +138,9 @@ class ARCSettings:
             "design_torque": (self.design_torque, 1e-9, np.inf),
             "initial_friction": (self.initial_friction, 0.0, self.friction_max),
             "prediction_horizon": (self.prediction_horizon, 0.0, 10.0),
+            "deflection_noise": (self.deflection_noise, 0.0, np.inf),
+            "deflection_resolution": (self.deflection_resolution, 0.0, np.inf),
+            "rate_noise": (self.rate_noise, 0.0, np.inf),
         }
         for name, (value, lo, hi) in checks.items():
             if not (np.isfinite(value) and lo <= value <= hi):
@@ -153,6 +165,27 @@ def nominal_estimates(params: DVSAParams, settings: ARCSettings) -> np.ndarray:
     """vartheta^(0): the nominal free-motion theta_0 ... theta_3, F_c^(0), d^ = 0."""
     th = dynamics.strict_feedback_coefficients(params, 1.0, False).as_array()
     return np.concatenate([th[:4], [settings.initial_friction, 0.0]])
+
+
+def observer_noise(settings: ARCSettings, control_period: float) -> tuple[float, float]:
+    """(q, r) of Eq. (C19): the random walk's intensity per period q = T^2 sigma_v^2 [rad^2]
+    and the deflection measurement's variance r = sigma_z^2 + Delta^2 / 12 [rad^2].
+    (Consecutive trapezoid increments share a rate sample; summed over the many periods of the
+    observer's time constant they are T sum_k v_k, a random walk of T^2 sigma_v^2 per period.)"""
+    r = settings.deflection_noise**2 + settings.deflection_resolution**2 / 12.0
+    q = (control_period * settings.rate_noise) ** 2
+    return q, r
+
+
+def observer_gain(settings: ARCSettings, control_period: float) -> float:
+    """G [-] of the deflection observer in steady state, Eq. (C19): the Kalman gain of
+    z_1[k] = z_1[k-1] + T (z_2[k-1] + z_2[k]) / 2 + w, Var w = q, measured z_1 + n, Var n = r.
+    1 (no filtering) when the deflection is noise-free (r = 0)."""
+    q, r = observer_noise(settings, control_period)
+    if r == 0.0:
+        return 1.0
+    prior = 0.5 * (q + np.sqrt(q * q + 4.0 * q * r))
+    return float(prior / (prior + r))
 
 
 def sampled_loop_damping(kappa: float) -> float:
@@ -256,6 +289,9 @@ class ARC(Controller):
         )
         """phi* of Eq. (C17)."""
         self._lead = s.prediction_horizon * control_period
+        self.observer_gain = observer_gain(s, control_period)
+        """G [-] of the deflection observer in steady state, Eq. (C19)."""
+        self._observer_q, self._observer_r = observer_noise(s, control_period)
         super().__init__(params, control_period, layout)
 
     @classmethod
@@ -281,10 +317,38 @@ class ARC(Controller):
         """vartheta^ (N, 6), entries named by :data:`ESTIMATES`."""
         self.robust_gain = np.zeros(num_envs)
         """k_s of the latest period [Nm s/rad]."""
+        self.deflection_estimate = np.zeros(num_envs)
+        """z_1^ [rad] of the deflection observer (Eq. C18) after the latest period."""
+        self._previous_rate = np.zeros(num_envs)
+        self._observer_fresh = np.ones(num_envs, dtype=bool)
+        self.deflection_variance = np.zeros(num_envs)
+        """P [rad^2] of the deflection observer (Eq. C19's recursion) after the latest period."""
 
     def _reset_rows(self, mask: np.ndarray) -> None:
         self.estimates[mask] = self.initial
         self.robust_gain[mask] = 0.0
+        self._observer_fresh[mask] = True
+
+    def observe_deflection(self, deflection: np.ndarray, deflection_rate: np.ndarray) -> np.ndarray:
+        """z_1^ of Eq. (C18) from the measured z_1 and z_2 of this period (updates the state).
+
+        A row's first period after a reset starts at the measured z_1 with P = r; the gain then
+        follows the Kalman recursion P^- = P + q, G_k = P^- / (P^- + r), P = (1 - G_k) P^-, which
+        falls from 1/2 to the steady-state G of Eq. (C19) within a few time constants."""
+        q, r = self._observer_q, self._observer_r
+        prior = self.deflection_estimate + 0.5 * self.control_period * (
+            self._previous_rate + deflection_rate
+        )
+        prior_variance = self.deflection_variance + q
+        denominator = prior_variance + r
+        G = np.divide(prior_variance, denominator, out=np.ones_like(prior), where=denominator > 0)
+        estimate = prior + G * (deflection - prior)
+        fresh = self._observer_fresh
+        self.deflection_estimate = np.where(fresh, deflection, estimate)
+        self.deflection_variance = np.where(fresh, r, (1.0 - G) * prior_variance)
+        self._observer_fresh[:] = False
+        self._previous_rate = deflection_rate.copy()
+        return self.deflection_estimate
 
     def _prefilter_bandwidth(self, stiffness: np.ndarray) -> np.ndarray:
         return self.scheduled(self._tables["prefilter_bandwidth"])
@@ -309,7 +373,8 @@ class ARC(Controller):
         z1d = s.target / K
         z1d_rate = s.target_rate / K
         z1d_acc = s.target_acceleration / K
-        e1 = s.deflection - z1d
+        z1 = self.observe_deflection(s.deflection, s.deflection_rate)  # Eq. (C18)
+        e1 = z1 - z1d
         z2d = z1d_rate - k1 * e1
         e2 = s.deflection_rate - z2d
         z2d_rate = z1d_acc - k1 * (s.deflection_rate - z1d_rate)  # Eq. (C5)
@@ -317,7 +382,7 @@ class ARC(Controller):
         phi = np.stack(
             [
                 -z2d_rate,
-                -K * (s.deflection + self._lead * s.deflection_rate),
+                -K * (z1 + self._lead * s.deflection_rate),
                 -s.deflection_rate,
                 s.load_velocity,
                 -np.tanh(s.motor_velocity / FRICTION_SPEED),
