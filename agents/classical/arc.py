@@ -33,12 +33,24 @@ lumps d_m, the load disturbance -theta_0 d_l / J_n and the steady contact term) 
     \\Gamma_i = w_i \\Gamma_d / (\\varphi_i^{*2} \\max(1, (\\varphi_i / \\varphi_i^*)^2))
     \\qquad (C17)
 
+    \\hat z_1^-[k] = \\hat z_1[k-1] + T (z_2[k-1] + z_2[k]) / 2, \\quad
+    \\hat z_1[k] = \\hat z_1^-[k] + G_k (z_1[k] - \\hat z_1^-[k])                \\qquad (C18)
+
+    P^- = P + q, \\quad G_k = P^- / (P^- + r), \\quad P = (1 - G_k) P^-, \\quad
+    q = T^2 \\sigma_v^2, \\quad r = \\sigma_z^2 + \\Delta^2 / 12                \\qquad (C19)
+
+The deflection observer (C18, C19) fuses the noisy encoder deflection with the integrated
+deflection rate (z_2 = dz_1/dt exactly, no model parameter) with the Kalman gain of the sensors'
+noise (docs/model.md, M10); its estimate z_1^ replaces the measured z_1 in e_1 and in the
+spring entry of phi. It is off (G = 1) when the settings assume a noise-free deflection.
+
 Eq. (C13) is the discrete form of the discontinuous projection Proj(Gamma phi e_2) for a
 diagonal Gamma: a component at its bound stops moving outwards, so every estimate stays in
 [vartheta_min, vartheta_max] whatever the noise. Adaptation is frozen while the motor saturates
 in the direction of the update and while a stiffness switch runs; the estimates (per unit K for
-theta_1) are carried over a switch unchanged. With Gamma = 0, zero ranges on F_c and d and the
-DRC's gains and bounds, Eqs. (C10)-(C14) are Eqs. (C3)-(C7) exactly (``tests/test_arc.py``).
+theta_1) are carried over a switch unchanged. With Gamma = 0, zero ranges on F_c and d, no
+observer (sigma_z = Delta = 0) and DRC's gains and bounds, Eqs. (C10)-(C14) are Eqs. (C3)-(C7)
+exactly (``tests/test_arc.py``).
 """
 
 from __future__ import annotations
