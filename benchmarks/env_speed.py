@@ -15,6 +15,10 @@ Cases (ratio = ours / counterpart, or counterpart / ours for times, so > 1 is fa
   Gymnasium's ``CartPoleVectorEnv`` at N = 1, 64, 1024, 4096 (short runs, no refills);
 - ``vector long``: N = 4096 over 20,500 steps (--quick: 0.05 s episodes, 1,100 steps), so the
   run includes 20 scenario-window refills and an autoreset of every row;
+- ``vector long, ideal``: the same run with ``nonidealities="ideal"`` (no sensor noise, like
+  CartPole), and ``sensor noise alone``: the rate that drawing the realistic preset's noise
+  allows by itself (3 float64 normals per row and step from each row's own Generator), the
+  floor under the realistic runs;
 - ``reset``: a 1024-row vector reset with each non-ideality preset (seconds) against
   ``CartPoleVectorEnv``'s 1024-row reset;
 - ``residual``: ``gym.make("DVSA-TorqueResidual-v0")`` (the drc-i base at 10 kHz, zero
@@ -87,6 +91,20 @@ def vector_env_rate(env_id: str, num_envs: int, iterations: int, **kwargs) -> fl
     rate = iterations * num_envs / (time.perf_counter() - start)
     env.close()
     return rate
+
+
+def noise_rate(num_envs: int, block: int = 256) -> float:
+    """Env-steps/s that drawing the realistic sensors' noise alone allows: 3 float64 standard
+    normals per row and step, each row from its own PCG64 Generator in blocks of ``block``
+    steps, as ``Simulator._refill_noise`` does (the env cannot go faster than this)."""
+    rngs = [np.random.default_rng(i) for i in range(num_envs)]
+    blocks = np.empty((num_envs, block, 3))
+    for out, rng in zip(blocks, rngs, strict=True):  # warm-up
+        rng.standard_normal(out=out)
+    start = time.perf_counter()
+    for out, rng in zip(blocks, rngs, strict=True):
+        rng.standard_normal(out=out)
+    return num_envs * block / (time.perf_counter() - start)
 
 
 def reset_seconds(env_id: str, num_envs: int, **kwargs) -> float:
@@ -204,6 +222,9 @@ def measure(quick: bool) -> dict[str, object]:
     cartpole = vector_env_rate("CartPole-v1", LONG_N, iterations)
     ours = vector_env_rate("DVSA-Torque-v0", LONG_N, iterations, **long)
     out["vector_long"] = {"reference": cartpole, "ours": ours, "iterations": iterations}
+    ideal = vector_env_rate("DVSA-Torque-v0", LONG_N, iterations, nonidealities="ideal", **long)
+    out["vector_long_ideal"] = {"reference": cartpole, "ours": ideal}
+    out["noise"] = {"reference": cartpole, "ours": noise_rate(LONG_N)}
     cartpole_reset = reset_seconds("CartPole-v1", 1024)
     out["reset"] = {
         preset: {"reference": cartpole_reset, "ours": reset_seconds("DVSA-Torque-v0", 1024,
@@ -261,6 +282,12 @@ def summarize(runs: list[dict]) -> list[dict[str, object]]:
         f"native vector, {iterations:,} steps (refills + autoresets) vs CartPoleVectorEnv",
         LONG_N, "steps/s", ("vector_long",),
     )  # fmt: skip
+    add(
+        f"native vector, {iterations:,} steps, nonidealities='ideal' vs CartPoleVectorEnv",
+        LONG_N, "steps/s", ("vector_long_ideal",),
+    )  # fmt: skip
+    add("sensor noise alone (3 normals/row/step, per-row PCG64) vs CartPoleVectorEnv", LONG_N,
+        "steps/s", ("noise",))  # fmt: skip
     for preset in PRESETS:
         add(f"reset, nonidealities={preset!r} vs CartPoleVectorEnv reset", 1024, "s",
             ("reset", preset), faster_is_less=True)  # fmt: skip
