@@ -47,9 +47,14 @@ def _numeric(field: str, value: Any) -> np.ndarray:
 
 
 def validate_action(
-    action: Any, num_envs: int, num_levels: int, batched: bool = True
+    action: Any,
+    num_envs: int,
+    num_levels: int,
+    batched: bool = True,
+    out: tuple[np.ndarray, np.ndarray] | None = None,
 ) -> tuple[np.ndarray, np.ndarray]:
-    """Check a Dict action; returns (motor (N,) float64, level (N,) intp).
+    """Check a Dict action; returns (motor (N,) float64, level (N,) intp): new arrays, or the
+    single env's own (1,) buffers ``out`` (motor, level) filled in place.
 
     Shapes are exact: ``motor`` (1,) and ``stiffness`` a scalar for the single env
     (``batched=False``), ``motor`` (N, 1) and ``stiffness`` (N,) for the vector env. Motor
@@ -77,15 +82,20 @@ def validate_action(
     expected = (num_envs, 1) if batched else (1,)
     if motor.shape != expected:
         raise ValueError(f"action['motor'] must have shape {expected}, got {motor.shape}")
-    motor = np.ascontiguousarray(motor.reshape(num_envs), dtype=np.float64)
     level = action["stiffness"]
     if not batched and (type(level) is int or isinstance(level, np.integer)):
         # the single env's common case: one integer level (what Discrete.sample() returns)
-        if not math.isfinite(motor[0]):
+        value = float(motor[0])
+        if not math.isfinite(value):
             raise ValueError(f"action['motor'] must be finite, got {motor}")
         if not 0 <= level < num_levels:
             raise ValueError(f"action['stiffness'] must be in [0, {num_levels - 1}], got {level}")
-        return motor, np.array((level,), dtype=np.intp)
+        if out is None:
+            return np.array((value,)), np.array((level,), dtype=np.intp)
+        out[0][0] = value
+        out[1][0] = level
+        return out
+    motor = np.ascontiguousarray(motor.reshape(num_envs), dtype=np.float64)
     level = _numeric("action['stiffness']", level)
     expected = (num_envs,) if batched else ()
     if level.shape != expected:
@@ -213,6 +223,9 @@ class DVSATorqueEnv(gym.Env):
         self.params: DVSAParams = self.task.params
         self._num_levels = self.params.num_levels
         self._observation_size = self.task.layout.size
+        self._action_buffers = (np.zeros(1), np.zeros(1, dtype=np.intp))
+        """(motor, level) (1,) arrays that validate_action fills for each step."""
+        self._truth_buffer = np.empty((len(TRUTH_KEYS), 1))
         self.action_space = action_space(self.params.num_levels)
         self.observation_space = observation_space(self.task)
         if render_mode is not None and render_mode not in self.metadata["render_modes"]:
@@ -245,9 +258,11 @@ class DVSATorqueEnv(gym.Env):
     def step(self, action: dict[str, Any]) -> tuple[np.ndarray, float, bool, bool, dict[str, Any]]:
         if self._rngs is None:
             raise ResetNeeded("Cannot call env.step() before calling env.reset()")
-        motor, level = validate_action(action, 1, self._num_levels, batched=False)
-        out = np.empty((1, self._observation_size), dtype=np.float32)
-        truth = np.empty((len(TRUTH_KEYS), 1))
+        motor, level = validate_action(
+            action, 1, self._num_levels, batched=False, out=self._action_buffers
+        )
+        out = np.empty((1, self._observation_size), dtype=np.float32)  # a fresh observation
+        truth = self._truth_buffer  # read into Python scalars by _info
         # step, observation and truth in one compiled call (Task.step_observe)
         reward, terminated, truncated = self.task.step_observe(motor, level, self._rngs, out, truth)
         obs = out[0]
