@@ -22,6 +22,15 @@ from dvsa_gym.scenarios import Scenario
 from dvsa_gym.task import MAX_STEPS_PER_EPISODE, TRUTH_KEYS, Task, TaskConfig
 
 
+def row_seeds(seed: int | list[int], num_envs: int) -> list[int]:
+    """The seed of each row of a vector env: ``seed + i`` for an int, else the list itself
+    (one entry per row, ValueError otherwise)."""
+    seeds = [seed + i for i in range(num_envs)] if isinstance(seed, int) else list(seed)
+    if len(seeds) != num_envs:
+        raise ValueError(f"seed list must have {num_envs} entries, got {len(seeds)}")
+    return seeds
+
+
 class DVSATorqueVectorEnv(VectorEnv):
     """N copies of ``DVSA-Torque-v0`` (see :class:`dvsa_gym.env.DVSATorqueEnv` for the task).
 
@@ -93,9 +102,7 @@ class DVSATorqueVectorEnv(VectorEnv):
         self, *, seed: int | list[int] | None = None, options: dict[str, Any] | None = None
     ) -> tuple[np.ndarray, dict[str, Any]]:
         if seed is not None:
-            seeds = [seed + i for i in range(self.num_envs)] if isinstance(seed, int) else seed
-            if len(seeds) != self.num_envs:
-                raise ValueError(f"seed list must have {self.num_envs} entries, got {len(seeds)}")
+            seeds = row_seeds(seed, self.num_envs)
             self._rngs = [seeding.np_random(s)[0] for s in seeds]
             self._np_random, self._np_random_seed = seeding.np_random(seeds[0])
         self.task.reset(self._rngs)
@@ -115,13 +122,11 @@ class DVSATorqueVectorEnv(VectorEnv):
             obs = np.empty((self.num_envs, self._observation_size), dtype=np.float32)
             truth = np.empty((len(TRUTH_KEYS), self.num_envs))
             reward, terminated, truncated = task.step_observe(motor, level, self._rngs, obs, truth)
-            if self.max_episode_steps is not None:  # Gymnasium's TimeLimit, per row
-                truncated |= task.step_count >= self.max_episode_steps
+            self._time_limit(truncated)
             self._needs_reset = terminated | truncated
             return obs, reward, terminated, truncated, task.info(truth)
         reward, terminated, truncated = task.step(motor, level)
-        if self.max_episode_steps is not None:  # Gymnasium's TimeLimit, per row
-            truncated |= task.step_count >= self.max_episode_steps
+        self._time_limit(truncated)
         if self.autoreset_mode == AutoresetMode.NEXT_STEP and np.count_nonzero(self._needs_reset):
             # Gymnasium's next-step autoreset: envs that ended last step start over now.
             task.reset(self._rngs, self._needs_reset)
@@ -139,6 +144,11 @@ class DVSATorqueVectorEnv(VectorEnv):
         else:
             self._needs_reset = done
         return self._observe(), reward, terminated, truncated, info
+
+    def _time_limit(self, truncated: np.ndarray) -> None:
+        """Gymnasium's ``TimeLimit``, per row: truncate (in place) at ``max_episode_steps``."""
+        if self.max_episode_steps is not None:
+            truncated |= self.task.step_count >= self.max_episode_steps
 
     def _observe(self) -> np.ndarray:
         """A fresh (N, size) float32 observation, written by the compiled kernel directly."""

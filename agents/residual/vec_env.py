@@ -21,6 +21,13 @@ from agents.residual.env import action_space, observation_space
 from dvsa_gym.params import ENVELOPE_SENSOR_PRESETS
 
 
+def _indices(indices: int | list[int] | None, num_envs: int) -> list[int]:
+    """SB3's ``indices`` argument as a list of env indices (None: all of them)."""
+    if indices is None:
+        return list(range(num_envs))
+    return [indices] if isinstance(indices, int) else list(indices)
+
+
 class ResidualVecEnv(VecEnv):
     """stable-baselines3 ``VecEnv`` over :class:`ResidualEngine`: N envs in one NumPy call."""
 
@@ -69,9 +76,7 @@ class ResidualVecEnv(VecEnv):
         return [False] * len(self._indices(indices))
 
     def _indices(self, indices) -> list[int]:
-        if indices is None:
-            return list(range(self.num_envs))
-        return [indices] if isinstance(indices, int) else list(indices)
+        return _indices(indices, self.num_envs)
 
 
 class MixedVecEnv(VecEnv):
@@ -138,9 +143,7 @@ class MixedVecEnv(VecEnv):
         return [False] * len(self._indices(indices))
 
     def _indices(self, indices) -> list[int]:
-        if indices is None:
-            return list(range(self.num_envs))
-        return [indices] if isinstance(indices, int) else list(indices)
+        return _indices(indices, self.num_envs)
 
 
 MIXED_NONIDEALITIES = {"envelope": ENVELOPE_SENSOR_PRESETS}

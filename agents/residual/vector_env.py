@@ -18,6 +18,7 @@ from gymnasium.vector.utils import batch_space
 from agents.residual.config import ResidualConfig
 from agents.residual.engine import CONTROL_METRICS_KEY, ResidualEngine
 from agents.residual.env import action_space, observation_space
+from dvsa_gym.vector_env import row_seeds
 
 
 class DVSATorqueResidualVectorEnv(VectorEnv):
@@ -82,9 +83,7 @@ class DVSATorqueResidualVectorEnv(VectorEnv):
         self, *, seed: int | list[int] | None = None, options: dict[str, Any] | None = None
     ) -> tuple[np.ndarray, dict[str, Any]]:
         if seed is not None:
-            seeds = [seed + i for i in range(self.num_envs)] if isinstance(seed, int) else seed
-            if len(seeds) != self.num_envs:
-                raise ValueError(f"seed list must have {self.num_envs} entries, got {len(seeds)}")
+            seeds = row_seeds(seed, self.num_envs)
             self.engine.seed(seeds)
             self._np_random, self._np_random_seed = seeding.np_random(seeds[0])
         obs = self.engine.reset()

@@ -12,7 +12,6 @@ from dvsa_gym.scenarios import kernels as scenario_kernels
 from dvsa_gym.scenarios import tables
 from dvsa_gym.scenarios.schema import Scenario
 
-_TWO_PI = 2.0 * math.pi
 _NUM_COEFFICIENTS = 6
 """(a_0, a_1, A, b_0, b_1, b_2) of Eq. (S5)."""
 

@@ -150,9 +150,7 @@ def envelope_amplitude_limit(frequency: float, offset: float) -> float:
     :data:`ENVELOPE_CORNER_FREQUENCY`. Why 1/f: above f_c the motor has to drive the beam's
     deflection at a rate that grows with f, and the lowest free resonance is 52 Hz (level 0,
     docs/model.md M7); 0.5 Nm at 50 Hz, 0.25 Nm at 100 Hz."""
-    return min(RANDOM_TORQUE_LIMIT - abs(offset), 0.5 * RANDOM_TORQUE_LIMIT) * min(
-        1.0, ENVELOPE_CORNER_FREQUENCY / frequency
-    )
+    return float(kernels._amplitude_limit(_generator_constants(True), frequency, offset))
 
 
 def envelope_scenario(
