@@ -36,6 +36,9 @@ from dvsa_gym.scenarios import GENERATORS as SCENARIO_GENERATORS
 TRAINING_NONIDEALITIES = ("training", "envelope")
 """Values of ``--nonidealities``: a preset of dvsa_gym/params.py, or a mix of them
 (agents/residual/vec_env.py, ``MIXED_NONIDEALITIES``)."""
+VALIDATION_SUITES = ("validation", "validation-envelope")
+"""Values of ``--validation-suite``: suites of agents/evaluation/suites.py that model selection
+may score on (never ``test``)."""
 
 __all__ = ["DEFAULTS", "build_model", "main", "parse_args", "residual_config", "run"]
 
@@ -67,6 +70,7 @@ DEFAULTS: dict[str, Any] = {
     "log_std_init": -2.0,
     "lr_schedule": "constant",
     "selection": "families",
+    "validation_suite": "validation",
 }
 
 
@@ -272,6 +276,13 @@ def parse_args(argv: list[str] | None = None) -> dict[str, Any]:
         "other seeds), or 'reward', the highest mean reward on the random validation episodes "
         f"(default {DEFAULTS['selection']})",
     )
+    add(
+        "--validation-suite",
+        choices=list(VALIDATION_SUITES),
+        help="the suite '--selection families' scores on: 'validation', the benchmark's "
+        "families on other seeds, or 'validation-envelope', the operating envelope's families "
+        f"on scenarios and seeds of their own (default {DEFAULTS['validation_suite']})",
+    )
     args = vars(parser.parse_args(argv))
     options = dict(DEFAULTS)
     given = {k for k, v in args.items() if v is not None and k in DEFAULTS}
@@ -329,6 +340,11 @@ def parse_args(argv: list[str] | None = None) -> dict[str, Any]:
         parser.error(f"--learning-rate must be > 0, got {options['learning_rate']}")
     if options["selection"] not in ("families", "reward"):
         parser.error(f"--selection must be 'families' or 'reward', got {options['selection']!r}")
+    if options["validation_suite"] not in VALIDATION_SUITES:
+        parser.error(
+            f"--validation-suite must be one of {list(VALIDATION_SUITES)}, "
+            f"got {options['validation_suite']!r}"
+        )
     if options["lr_schedule"] not in ("constant", "linear"):
         parser.error(
             f"--lr-schedule must be 'constant' or 'linear', got {options['lr_schedule']!r}"

@@ -100,8 +100,9 @@ def _case_keys(cases):
     return {(repr(resolve_scenario(c).to_dict()), c.plant, repr(c.nonidealities)) for c in cases}
 
 
-def test_training_validation_and_test_suites_share_no_seed_and_no_case():
-    test, validation = suites.suite("test"), suites.suite("validation")
+@pytest.mark.parametrize("validation_suite", ["validation", "validation-envelope"])
+def test_training_validation_and_test_suites_share_no_seed_and_no_case(validation_suite):
+    test, validation = suites.suite("test"), suites.suite(validation_suite)
     test_seeds = {s for case in test for s in case.seeds}
     validation_seeds = {s for case in validation for s in case.seeds}
     n_envs, episodes = train.DEFAULTS["n_envs"], train.DEFAULTS["validation_episodes"]
@@ -115,6 +116,34 @@ def test_training_validation_and_test_suites_share_no_seed_and_no_case():
     names = {case.scenario_name for case in test}
     assert all(name.startswith("test-") for name in names)
     assert not names & set(SCENARIOS)  # sealed: not reachable by name from the env
+
+
+def test_the_envelope_validation_suite_is_disjoint_from_the_benchmark_validation_suite():
+    envelope, benchmark = suites.suite("validation-envelope"), suites.suite("validation")
+    assert not {s for c in envelope for s in c.seeds} & {s for c in benchmark for s in c.seeds}
+    assert not _case_keys(envelope) & _case_keys(benchmark)
+    names = {case.scenario_name for case in envelope}
+    assert all(name.startswith("val-") for name in names) and not names & set(SCENARIOS)
+
+
+def test_the_envelope_validation_suite_covers_the_test_families_within_the_envelope():
+    envelope = suites.suite("validation-envelope")
+    families = list(dict.fromkeys(c.family for c in envelope))
+    # mismatch-40's +/-40 % box is covered by the randomized-40 draws (nominal-plant engine)
+    assert families == [f for f in suites.TEST_FAMILIES if f != "mismatch-40"]
+    assert all(c.plant == suites.NOMINAL for c in envelope)
+    assert {"ideal", "realistic", *ENVELOPE_SENSOR_PRESETS} <= {
+        c.nonidealities_label for c in envelope
+    }
+    for case in envelope:
+        scenario = resolve_scenario(case)
+        times = np.linspace(0.0, scenario.duration, 2001)
+        assert np.max(np.abs(_reference(scenario, times))) <= 5.0 + 1e-9, case.name
+        for segment in scenario.reference:
+            if segment.kind in ("sine", "chirp"):
+                top = max(segment.f0, segment.f1) if segment.kind == "chirp" else segment.frequency
+                limit = envelope_amplitude_limit(top, segment.offset)
+                assert segment.amplitude <= limit + 1e-12, case.name
 
 
 def test_test_suite_has_every_envelope_family_with_ideal_and_realistic_sensors():
@@ -135,3 +164,26 @@ def test_test_suite_has_every_envelope_family_with_ideal_and_realistic_sensors()
         if s.kind in ("sine", "chirp")
     ]
     assert max(frequencies) >= 50.0
+
+
+def test_a_stored_validation_reference_must_be_for_the_suite_selection_scores_on(tmp_path):
+    import json
+
+    from agents.residual.validation import FamilyScores, classical_scores
+
+    families = {c.family for c in suites.suite("validation")}
+    scores = FamilyScores({f: 0.01 for f in families}, {f: 1 for f in families}, 0, 0)
+    path = tmp_path / "validation_reference.json"
+    path.write_text(json.dumps({"arc": scores.__dict__}), encoding="utf-8")
+    config = ResidualConfig(base="arc")
+    assert classical_scores(config, ["arc"], str(path))["arc"] == scores
+    with pytest.raises(ValueError, match="other families"):
+        classical_scores(config, ["arc"], str(path), suites.suite("validation-envelope"))
+
+
+def test_train_py_selects_on_the_suite_it_is_told_and_refuses_the_test_suite():
+    assert train.parse_args([])["validation_suite"] == "validation"
+    options = train.parse_args(["--validation-suite", "validation-envelope"])
+    assert options["validation_suite"] == "validation-envelope"
+    with pytest.raises(SystemExit):
+        train.parse_args(["--validation-suite", "test"])

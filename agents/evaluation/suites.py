@@ -17,7 +17,9 @@ The suites (sizes and run times in docs/metrics.md, "Suites"):
 - ``robustness-40``: J_m, J_l, B_m, B_l x0.6 and x1.4 and 64 +/-40 % draws per level on the
   step scenarios, realistic (:func:`robustness_40`).
 - ``validation``: the benchmark's cases on other seeds, the suite ``train.py`` selects models
-  on (:func:`validation`).
+  on by default (:func:`validation`).
+- ``validation-envelope``: the envelope's families on other scenarios and seeds than ``test``,
+  for selection over the envelope (:func:`validation_envelope`).
 
 Ideal cases are deterministic, so one seed says everything; with realistic non-idealities the
 seed draws the sensor noise (and, under ``"training"``, the plant parameters).
@@ -294,6 +296,84 @@ def validation() -> tuple[EvalCase, ...]:
     return _benchmark_families(VALIDATION_NOISY_SEEDS, VALIDATION_RANDOMIZED_SEEDS)
 
 
+VALIDATION_ENVELOPE_NOISY_SEEDS = (1000, 1001)
+"""Noise seeds of the ``validation-envelope`` suite's realistic cases (1000-1999: no other
+suite uses them)."""
+VALIDATION_ENVELOPE_IDEAL_SEEDS = (1000,)
+"""Ideal cases are deterministic: one episode says everything."""
+VALIDATION_ENVELOPE_RANDOMIZED_SEEDS = tuple(range(1100, 1106))
+"""Plant draws of the ``validation-envelope`` suite's +/-40 % randomized cases."""
+
+
+def validation_envelope() -> tuple[EvalCase, ...]:
+    """Model selection over the operating envelope (``train.py --validation-suite
+    validation-envelope``; docs/envelope.md, "The suites"): the families of ``test`` on other
+    scenarios (:mod:`agents.evaluation.envelope_validation`) and other seeds, built as
+    :func:`test` builds its cases:
+
+    - the reference families, ``switch-loaded`` and ``contact-disturbance`` on the nominal plant
+      with realistic sensors (2 noise seeds) and, for :data:`TEST_IDEAL_FAMILIES`, ideal ones;
+    - ``randomized-40``: J and B drawn within +/- 40 % (``envelope``) on the four step
+      scenarios, 6 draws each, and with ideal sensors (``envelope-ideal``) on ``val-step-0``;
+    - ``sensors``: ``envelope-noisy`` and ``envelope-no-delay`` on ``val-step-1`` and
+      ``val-sine-2``, 2 draws each.
+
+    ``mismatch-40`` has no cases of its own: selection runs on the residual task's batched
+    engine, which simulates the nominal plant or a preset's random draws, and the draws of
+    ``randomized-40`` cover the same +/- 40 % box.
+    """
+    from agents.evaluation.envelope_validation import scenarios
+
+    table = scenarios()
+    by_name = {scenario.name: scenario for _, scenario in table}
+    cases: list[EvalCase] = []
+    for family, scenario in table:
+        cases.append(
+            EvalCase(
+                name=scenario.name,
+                scenario=scenario,
+                family=family,
+                nonidealities="realistic",
+                seeds=VALIDATION_ENVELOPE_NOISY_SEEDS,
+            )
+        )
+        if family in TEST_IDEAL_FAMILIES:
+            cases.append(
+                EvalCase(
+                    name=f"{scenario.name} [ideal]",
+                    scenario=scenario,
+                    family=family,
+                    nonidealities="ideal",
+                    seeds=VALIDATION_ENVELOPE_IDEAL_SEEDS,
+                )
+            )
+    randomized = [(f"val-step-{level}", "envelope") for level in range(NUM_PAPER_LEVELS)]
+    for name, preset in [*randomized, ("val-step-0", "envelope-ideal")]:
+        cases.append(
+            EvalCase(
+                name=f"{name} [random +/-40 %{', ideal sensors' if preset != 'envelope' else ''}]",
+                scenario=by_name[name],
+                family="randomized-40",
+                plant_label="random +/-40 %",
+                nonidealities=preset,
+                seeds=VALIDATION_ENVELOPE_RANDOMIZED_SEEDS,
+            )
+        )
+    for preset in ("envelope-noisy", "envelope-no-delay"):
+        for name in ("val-step-1", "val-sine-2"):
+            cases.append(
+                EvalCase(
+                    name=f"{name} [{preset}]",
+                    scenario=by_name[name],
+                    family="sensors",
+                    plant_label="random +/-40 %",
+                    nonidealities=preset,
+                    seeds=VALIDATION_ENVELOPE_NOISY_SEEDS,
+                )
+            )
+    return tuple(cases)
+
+
 SMOKE_SEEDS = (900,)
 """Seed of the ``smoke`` suite (no other suite uses it)."""
 
@@ -417,6 +497,7 @@ SUITES: Mapping[str, Callable[[], tuple[EvalCase, ...]]] = {
     "robustness": robustness,
     "benchmark": benchmark,
     "validation": validation,
+    "validation-envelope": validation_envelope,
     "robustness-40": robustness_40,
     "smoke": smoke,
     "test": test,
@@ -450,4 +531,5 @@ __all__ = [
     "suite",
     "suite_names",
     "validation",
+    "validation_envelope",
 ]

@@ -268,6 +268,7 @@ def run(options: dict[str, Any], command: str) -> int:
         FamilySelection,
         SaveBestAtomic,
     )
+    from agents.evaluation.suites import suite
     from agents.residual.validation import FamilyValidator, classical_scores
     from agents.residual.vec_env import training_vec_env
 
@@ -386,14 +387,17 @@ def run(options: dict[str, Any], command: str) -> int:
     if options["selection"] == "families":
         previous_best = kept["selected"] if kept and kept["role"] == "selected" else None
         reference = options.get("validation_reference")
+        cases = suite(options.get("validation_suite", "validation"))
         selection = FamilySelection(
-            FamilyValidator(config),
+            FamilyValidator(config, cases),
             out / MODEL_FILE,
             previous_best,
             out / "evaluated",
             save=folder.save,
             classical=(
-                None if reference is None else classical_scores(config, CONTROLLER_NAMES, reference)
+                None
+                if reference is None
+                else classical_scores(config, CONTROLLER_NAMES, reference, cases)
             ),
         )
     eval_callback = ControlEvalCallback(

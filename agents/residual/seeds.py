@@ -169,7 +169,8 @@ def train_seed(options: dict[str, Any]) -> dict[str, Any]:
 
 
 def validation_scores(options: dict[str, Any], name: str) -> dict[str, Any]:
-    """The classical controller ``name`` alone on the ``validation`` suite, for the task of
+    """The classical controller ``name`` alone on the validation suite of ``options``
+    (``validation_suite``, default ``validation``), for the task of
     ``options`` (train.py's), as JSON values: what model selection (Eq. RL5) divides by. The
     seeds of one protocol share it (``options["validation_reference"]``, read by
     :func:`agents.residual.validation.classical_scores`); it does not depend on the seed."""
@@ -181,7 +182,9 @@ def validation_scores(options: dict[str, Any], name: str) -> dict[str, Any]:
     from agents.residual.validation import FamilyValidator
 
     torch.set_num_threads(1)
-    return dataclasses.asdict(FamilyValidator(residual_config(options)).run_controller(name))
+    cases = suite(options.get("validation_suite", "validation"))
+    validator = FamilyValidator(residual_config(options), cases)
+    return dataclasses.asdict(validator.run_controller(name))
 
 
 def classical_reference(suite_name: str, names: Sequence[str] | None = None) -> dict[str, Any]:

@@ -87,7 +87,7 @@ class FamilyValidator:
             rows += [(case.family, case.scenario, seed) for seed in case.seeds]
         self.config = config
         self.cases = cases
-        self.families = tuple(dict.fromkeys(case.family for case in cases))
+        self.families = self.families_of(cases)
         self._groups = []
         for (nonidealities, _), rows in groups.items():
             task = dataclasses.replace(
@@ -98,6 +98,11 @@ class FamilyValidator:
             seeds = [seed for _, _, seed in rows]
             engine = ResidualEngine(task, len(rows), seeds=seeds, fixed_seeds=True)
             self._groups.append((engine, np.array([family for family, _, _ in rows])))
+
+    @staticmethod
+    def families_of(cases: Sequence[EvalCase]) -> tuple[str, ...]:
+        """The families of ``cases``, in order of first appearance."""
+        return tuple(dict.fromkeys(case.family for case in cases))
 
     def run(self, actor: Actor) -> FamilyScores:
         """Every case once with ``actor`` choosing the residual (a zero actor gives the base)."""
@@ -149,12 +154,16 @@ def zero_actor(obs: np.ndarray) -> np.ndarray:
 
 
 def classical_scores(
-    config: ResidualConfig, names: Sequence[str], path: str | None = None
+    config: ResidualConfig,
+    names: Sequence[str],
+    path: str | None = None,
+    cases: Sequence[EvalCase] | None = None,
 ) -> dict[str, FamilyScores]:
-    """Every classical controller of ``names`` alone on the default validation suite, read from
-    the JSON file ``path`` when it exists, else computed (and written there atomically when
-    ``path`` is given). The scores do not depend on the training seed, nor on the residual's
-    options: a zero residual leaves the base alone."""
+    """Every classical controller of ``names`` alone on the validation suite ``cases`` (default
+    :func:`agents.evaluation.suites.validation`), read from the JSON file ``path`` when it
+    exists, else computed (and written there atomically when ``path`` is given). The scores do
+    not depend on the training seed, nor on the residual's options: a zero residual leaves the
+    base alone. A file written for another suite is refused (its families differ)."""
     import json
     from pathlib import Path
 
@@ -165,8 +174,16 @@ def classical_scores(
         missing = sorted(set(names) - set(data))
         if missing:
             raise ValueError(f"validation reference {path!r} lacks the controllers {missing}")
-        return {name: FamilyScores(**data[name]) for name in names}
-    validator = FamilyValidator(config)
+        scores = {name: FamilyScores(**data[name]) for name in names}
+        families = set(FamilyValidator.families_of(validation() if cases is None else cases))
+        for name, found in scores.items():
+            if set(found.iae) != families:
+                raise ValueError(
+                    f"validation reference {path!r} was written for other families "
+                    f"({sorted(found.iae)} for {name!r}), not the suite's {sorted(families)}"
+                )
+        return scores
+    validator = FamilyValidator(config, cases)
     scores = {name: validator.run_controller(name) for name in names}
     if path is not None:
         write_json(path, {name: dataclasses.asdict(s) for name, s in scores.items()})
