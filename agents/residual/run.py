@@ -251,6 +251,7 @@ def run(options: dict[str, Any], command: str) -> int:
     from stable_baselines3.common.vec_env import VecMonitor
 
     from agents.classical import CONTROLLER_NAMES
+    from agents.evaluation.suites import suite
     from agents.residual import MODEL_FILE, ResidualVecEnv
     from agents.residual.folder import KILLED, RUNNING, RunFolder, process_record
     from agents.residual.modelfile import (
@@ -268,7 +269,6 @@ def run(options: dict[str, Any], command: str) -> int:
         FamilySelection,
         SaveBestAtomic,
     )
-    from agents.evaluation.suites import suite
     from agents.residual.validation import FamilyValidator, classical_scores
     from agents.residual.vec_env import training_vec_env
 
