@@ -73,6 +73,12 @@ def parse_args(argv: list[str] | None) -> tuple[argparse.Namespace, list[str]]:
         "(docs/results/seeds.md, .json, docs/figures/seeds.png)",
     )
     parser.add_argument(
+        "--docs-label",
+        help="with --docs: name the section and its files by this label instead of the base "
+        "controller alone (e.g. 'arc-8m'), so that the section of an earlier run with the same "
+        "base stays",
+    )
+    parser.add_argument(
         "--aggregate-only",
         action="store_true",
         help="train nothing: aggregate the seeds' result.json and reference.json in --out",
@@ -99,6 +105,11 @@ def main(argv: list[str] | None = None) -> int:
             for p in sorted(out.glob("seed-*/result.json"))
         ]
         reference = json.loads((out / "reference.json").read_text(encoding="utf-8"))
+        for result in results:  # runs from before results named it: their config.json does
+            config = Path(result["out"]) / "config.json"
+            if "validation_suite" not in result and config.is_file():
+                options = json.loads(config.read_text(encoding="utf-8")).get("options", {})
+                result["validation_suite"] = options.get("validation_suite", "validation")
     else:
         if args.timesteps is not None:
             train_flags = [*train_flags, "--timesteps", str(args.timesteps)]
@@ -148,33 +159,37 @@ def main(argv: list[str] | None = None) -> int:
     print(paths["markdown"].read_text(encoding="utf-8"))
     print("written: " + ", ".join(str(p) for p in paths.values()))
     if args.docs:
-        write_docs(table, paths, results[0].get("base", "drc-i") if results else "drc-i")
+        base = results[0].get("base", "drc-i") if results else "drc-i"
+        write_docs(table, paths, base, args.docs_label)
     return 0 if all(r["status"] == "finished" for r in results) else 1
 
 
-SECTION_TITLE = "## Five seeds on the envelope (suite `test`, base `{base}`)"
-"""One section of docs/results.md per base controller of the residual."""
+SECTION_TITLE = "## Five seeds on the envelope (suite `test`, base `{base}`{label})"
+"""One section of docs/results.md per base controller of the residual (and label)."""
 
 
-def write_docs(table: dict, paths: dict, base: str) -> None:
-    """The aggregate as a section of docs/results.md (the one of the same base is replaced,
-    others stay; docs/results/seeds-<base>.md, .json and docs/figures/seeds-<base>.png beside
-    the page's other records), every file atomically."""
+def write_docs(table: dict, paths: dict, base: str, label: str | None = None) -> None:
+    """The aggregate as a section of docs/results.md (the one of the same base and label is
+    replaced, others stay; docs/results/seeds-<label or base>.md, .json and
+    docs/figures/seeds-<label or base>.png beside the page's other records), every file
+    atomically."""
     import shutil
 
     from dvsa_gym.files import atomic_write, atomic_write_text
 
     docs = ROOT / "docs"
-    title = SECTION_TITLE.format(base=base)
-    figure = f"figures/seeds-{base}.png"
+    title = SECTION_TITLE.format(base=base, label=f", {label}" if label else "")
+    name = label or base
+    figure = f"figures/seeds-{name}.png"
     atomic_write(docs / figure, lambda t: shutil.copyfile(paths["figure"], t))
-    write_json(docs / "results" / f"seeds-{base}.json", table)
+    write_json(docs / "results" / f"seeds-{name}.json", table)
     section = "\n".join(
         [
             title,
             "",
             f"`{table['command']}` (written by `benchmarks/seeds.py --docs`; each seed's model",
-            "chosen by the suite `validation`, scored once on the sealed suite `test`,",
+            f"chosen by the suite `{table.get('validation_suite', 'validation')}`, scored once "
+            "on the sealed suite `test`,",
             "docs/envelope.md).",
             "",
             markdown(table),
@@ -182,7 +197,7 @@ def write_docs(table: dict, paths: dict, base: str) -> None:
             "",
         ]
     )
-    atomic_write_text(docs / "results" / f"seeds-{base}.md", section)
+    atomic_write_text(docs / "results" / f"seeds-{name}.md", section)
     page = docs / "results.md"
     text = page.read_text(encoding="utf-8")
     begin = text.find(title)

@@ -138,6 +138,7 @@ def train_seed(options: dict[str, Any]) -> dict[str, Any]:
         "logdir": str(options["logdir"]),
         "suite": suite_name,
         "base": options["base"],
+        "validation_suite": options.get("validation_suite", "validation"),
         "status": "failed",
         "error": None,
     }
@@ -335,6 +336,9 @@ def aggregate(
     return {
         "suite": reference["suite"],
         "base": base,
+        "validation_suite": next(
+            (r["validation_suite"] for r in results if "validation_suite" in r), "validation"
+        ),
         "base_counts": base_counts,
         "rows": rows,
         "seeds": seeds,
