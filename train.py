@@ -6,12 +6,15 @@
     python train.py --seeds 0 1 2 3 4 --ray               # five seeds on Ray (docs/distributed.md)
 
 The agent's action is added to the base controller's motor command (agents/residual/,
-Eq. RL1) and decided every ``--decision-period`` seconds; training uses seeded ``random``
-scenarios with per-episode ±30 % parameter randomization and the realistic non-idealities on
-(the ``training`` preset); ``--scenario random-envelope --nonidealities envelope`` trains on
-the operating envelope instead (docs/envelope.md). A fixed validation suite (other seeds) feeds
-``EvalCallback``, which keeps the best model; control metrics go to TensorBoard next to the
-reward. Every file is written atomically, and every model zip carries a record binding it to its
+Eq. RL1; the default base is ``arc``) and decided every ``--decision-period`` seconds; training
+covers the operating envelope (docs/envelope.md): seeded ``random-envelope`` scenarios, J and B
+drawn within ±40 % per episode, and the 64 envs split between ideal, realistic, noisier and
+undelayed sensors (``--nonidealities envelope``). ``--scenario random --nonidealities training
+--base drc-i --validation-suite validation --timesteps 4000000 --eval-freq 1000000`` is the
+recipe of the earlier release. Every ``--eval-freq`` decisions the model is validated on the
+suite ``validation-envelope`` (the envelope's families on scenarios and seeds of their own, never
+the sealed ``test``), and the model with the lowest score S of Eq. (RL5) is kept; control
+metrics go to TensorBoard next to the reward. Every file is written atomically, and every model zip carries a record binding it to its
 task (docs/residual.md, "Model files"); Ctrl-C or SIGTERM leaves a loadable ``checkpoint.zip`` that
 ``--resume`` continues, and a failed or refused resume writes nothing.
 
@@ -44,8 +47,8 @@ __all__ = ["DEFAULTS", "build_model", "main", "parse_args", "residual_config", "
 
 DEFAULTS: dict[str, Any] = {
     "algo": "ppo",
-    "base": "drc-i",
-    "timesteps": 4_000_000,
+    "base": "arc",
+    "timesteps": 8_000_000,
     "n_envs": 64,
     "seed": 0,
     "logdir": "runs",
@@ -55,13 +58,13 @@ DEFAULTS: dict[str, Any] = {
     "switch_gate": False,
     "residual_highpass": 0.0,
     "decision_period": 1e-4,
-    "eval_freq": 1_000_000,
+    "eval_freq": 500_000,
     "validation_episodes": 16,
     "critic_warmup": 50_000,
     "checkpoint_freq": 500_000,
     "random_duration": 2.0,
-    "scenario": "random",
-    "nonidealities": "training",
+    "scenario": "random-envelope",
+    "nonidealities": "envelope",
     "n_steps": 128,
     "batch_size": 1024,
     "n_epochs": 5,
@@ -70,7 +73,7 @@ DEFAULTS: dict[str, Any] = {
     "log_std_init": -2.0,
     "lr_schedule": "constant",
     "selection": "families",
-    "validation_suite": "validation",
+    "validation_suite": "validation-envelope",
 }
 
 

@@ -182,8 +182,8 @@ def test_a_stored_validation_reference_must_be_for_the_suite_selection_scores_on
 
 
 def test_train_py_selects_on_the_suite_it_is_told_and_refuses_the_test_suite():
-    assert train.parse_args([])["validation_suite"] == "validation"
-    options = train.parse_args(["--validation-suite", "validation-envelope"])
-    assert options["validation_suite"] == "validation-envelope"
+    assert train.parse_args([])["validation_suite"] == "validation-envelope"
+    options = train.parse_args(["--validation-suite", "validation"])
+    assert options["validation_suite"] == "validation"
     with pytest.raises(SystemExit):
         train.parse_args(["--validation-suite", "test"])

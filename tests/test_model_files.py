@@ -177,8 +177,9 @@ def test_a_model_folder_binds_its_config_to_its_weights(tmp_path, capsys):
     def to_pure_rl(config):
         config["residual"]["base"] = config["signature"]["base"] = "none"
 
+    base = json.loads((SHIPPED / "config.json").read_text())["residual"]["base"]
     folder = _edited_copy(tmp_path / "a", to_pure_rl)
-    with pytest.raises(ValueError, match=r"residual\.base is 'none' in the config, 'drc-i'"):
+    with pytest.raises(ValueError, match=rf"residual\.base is 'none' in the config, '{base}'"):
         load_policy(folder)
     code = evaluate.main(["--policy", str(folder), "--scenario", str(_short_scenario(tmp_path))])
     assert code == 2 and "residual.base" in capsys.readouterr().err
@@ -191,7 +192,7 @@ def test_a_model_folder_binds_its_config_to_its_weights(tmp_path, capsys):
 
     swapped = _edited_copy(tmp_path / "c", lambda config: None)
     shutil.copyfile(SHIPPED_PURE_RL / "model.zip", swapped / "model.zip")  # pure-RL weights
-    with pytest.raises(ValueError, match=r"residual\.base is 'drc-i' in the config, 'none'"):
+    with pytest.raises(ValueError, match=rf"residual\.base is '{base}' in the config, 'none'"):
         load_policy(swapped)
 
     same_task = _edited_copy(tmp_path / "d", lambda config: None)
