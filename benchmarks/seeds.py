@@ -19,6 +19,7 @@ import argparse
 import concurrent.futures
 import multiprocessing
 import os
+import re
 import sys
 import time
 from pathlib import Path
@@ -74,9 +75,8 @@ def parse_args(argv: list[str] | None) -> tuple[argparse.Namespace, list[str]]:
     )
     parser.add_argument(
         "--docs-label",
-        help="with --docs: name the section and its files by this label instead of the base "
-        "controller alone (e.g. 'arc-8m'), so that the section of an earlier run with the same "
-        "base stays",
+        help="with --docs: add this label to the section's title and files (e.g. '8M decisions'), "
+        "so that the section of an earlier run with the same base stays",
     )
     parser.add_argument(
         "--aggregate-only",
@@ -179,7 +179,7 @@ def write_docs(table: dict, paths: dict, base: str, label: str | None = None) ->
 
     docs = ROOT / "docs"
     title = SECTION_TITLE.format(base=base, label=f", {label}" if label else "")
-    name = label or base
+    name = re.sub(r"[^a-z0-9]+", "-", f"{base} {label}".lower()).strip("-") if label else base
     figure = f"figures/seeds-{name}.png"
     atomic_write(docs / figure, lambda t: shutil.copyfile(paths["figure"], t))
     write_json(docs / "results" / f"seeds-{name}.json", table)
