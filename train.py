@@ -14,9 +14,10 @@ undelayed sensors (``--nonidealities envelope``). ``--scenario random --nonideal
 recipe of the earlier release. Every ``--eval-freq`` decisions the model is validated on the
 suite ``validation-envelope`` (the envelope's families on scenarios and seeds of their own, never
 the sealed ``test``), and the model with the lowest score S of Eq. (RL5) is kept; control
-metrics go to TensorBoard next to the reward. Every file is written atomically, and every model zip carries a record binding it to its
-task (docs/residual.md, "Model files"); Ctrl-C or SIGTERM leaves a loadable ``checkpoint.zip`` that
-``--resume`` continues, and a failed or refused resume writes nothing.
+metrics go to TensorBoard next to the reward. Every file is written atomically, and every
+model zip carries a record binding it to its task (docs/residual.md, "Model files"); Ctrl-C or
+SIGTERM leaves a loadable ``checkpoint.zip`` that ``--resume`` continues, and a failed or refused
+resume writes nothing.
 
 Resuming trusts the file: ``--resume`` loads the checkpoint with stable-baselines3's full
 loader, which unpickles its ``data`` entry and can run code from it. Resume only checkpoints you

@@ -37,6 +37,7 @@ from agents.residual.seeds import (  # noqa: E402
     markdown,
     seed_options,
     train_seed,
+    validation_curve,
     validation_scores,
     write_aggregate,
 )
@@ -151,6 +152,9 @@ def main(argv: list[str] | None = None) -> int:
                 )
         print(f"all seeds in {(time.perf_counter() - start) / 60:.1f} min")
     results.sort(key=lambda r: r["seed"])
+    for result in results:  # the learning curve of each seed, from its TensorBoard folder
+        if not result.get("curve") and Path(result.get("logdir", "")).is_dir():
+            result["curve"] = validation_curve(result["logdir"])
     table = aggregate(results, reference, base="drc-i" if not results else _base(results))
     if args.aggregate_only and (out / "seeds.json").is_file():  # the command that trained them
         command = json.loads((out / "seeds.json").read_text(encoding="utf-8"))["command"]
@@ -197,6 +201,13 @@ def write_docs(table: dict, paths: dict, base: str, label: str | None = None) ->
             "",
         ]
     )
+    if "curves" in paths:  # the seeds' learning curves on the validation suite
+        curves = f"figures/seeds-{name}-curves.png"
+        atomic_write(docs / curves, lambda t: shutil.copyfile(paths["curves"], t))
+        section += (
+            "\nLearning curves (every validation of every seed; the kept model is each seed's "
+            f"lowest S):\n\n![learning curves, base {base}]({curves})\n"
+        )
     atomic_write_text(docs / "results" / f"seeds-{name}.md", section)
     page = docs / "results.md"
     text = page.read_text(encoding="utf-8")

@@ -104,3 +104,24 @@ def test_seeds_script_runs_two_seeds_end_to_end_on_a_tiny_budget(tmp_path):
         result = json.loads((out / f"seed-{seed}" / "result.json").read_text())
         assert result["seed"] == seed and result["num_timesteps"] >= 256
     assert seeds.main(["--out", str(out), "--aggregate-only"]) == 0
+
+
+def test_learning_curves_are_read_from_tensorboard_and_plotted_per_seed(tmp_path):
+    from torch.utils.tensorboard import SummaryWriter
+
+    from agents.residual.seeds import CURVE_TAGS, plot_curves, validation_curve
+
+    logdir = tmp_path / "runs" / "seed-0"
+    writer = SummaryWriter(str(logdir / "ppo_1"))
+    for step, (score, mean) in {500: (1.3, 1.05), 1000: (1.1, 0.9)}.items():
+        writer.add_scalar(CURVE_TAGS[0], score, step)
+        writer.add_scalar(CURVE_TAGS[1], mean, step)
+    writer.add_scalar(CURVE_TAGS[0], 2.0, 1500)  # half a point (no mean term): left out
+    writer.close()
+    curve = validation_curve(logdir)
+    assert np.allclose(curve, [[500, 1.3, 1.05], [1000, 1.1, 0.9]])
+    assert validation_curve(tmp_path / "nothing-here") == []
+    path = tmp_path / "curves.png"
+    assert not plot_curves({"seeds": [{"seed": 0, "curve": []}]}, path) and not path.exists()
+    assert plot_curves({"seeds": [{"seed": 0, "curve": curve}]}, path)
+    assert path.stat().st_size > 0

@@ -317,6 +317,7 @@ def aggregate(
             for key in ("seed", "status", "error", "wall_time_s", "train_wall_time_s")
         }
         entry["num_timesteps"] = r.get("num_timesteps")
+        entry["curve"] = r.get("curve")
         entry["selection_score"] = (
             r["selected"]["ratios"]["worst"]
             if isinstance(r.get("selected"), dict) and "ratios" in r["selected"]
@@ -457,8 +458,66 @@ def plot(table: Mapping[str, Any], path: str | os.PathLike) -> None:
     plt.close(figure)
 
 
+CURVE_TAGS = ("validation/worst_iae_ratio", "validation/best_classical_iae_ratio")
+"""TensorBoard scalars of :func:`validation_curve`: S of Eq. (RL5) and its mean-IAE term."""
+
+
+def validation_curve(logdir: str | os.PathLike) -> list[list[float]]:
+    """The learning curve of one seed from its TensorBoard folder: ``[decisions, S, mean IAE /
+    best classical mean IAE]`` at every validation (:data:`CURVE_TAGS`), in order; empty when
+    the folder holds no such scalars."""
+    from tensorboard.backend.event_processing.event_accumulator import EventAccumulator
+
+    points: dict[int, dict[str, float]] = {}
+    for events in sorted(Path(logdir).glob("*/events.out.tfevents.*")):
+        accumulator = EventAccumulator(str(events))
+        accumulator.Reload()
+        for tag in CURVE_TAGS:
+            if tag in accumulator.Tags()["scalars"]:
+                for point in accumulator.Scalars(tag):
+                    points.setdefault(int(point.step), {})[tag] = float(point.value)
+    return [
+        [step, values[CURVE_TAGS[0]], values[CURVE_TAGS[1]]]
+        for step, values in sorted(points.items())
+        if all(tag in values for tag in CURVE_TAGS)
+    ]
+
+
+def plot_curves(table: Mapping[str, Any], path: str | os.PathLike) -> bool:
+    """S of Eq. (RL5) and the mean-IAE ratio on the validation suite over decisions, one line
+    per seed (``curves`` of the table's seeds); written atomically. False if no seed has one."""
+    seeds = [s for s in table["seeds"] if s.get("curve")]
+    if not seeds:
+        return False
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    from dvsa_gym.files import atomic_write
+
+    figure, axes = plt.subplots(1, 2, figsize=(11.0, 3.8))
+    for entry in seeds:
+        curve = np.asarray(entry["curve"])
+        for ax, column in zip(axes, (1, 2), strict=True):
+            ax.plot(curve[:, 0], curve[:, column], "o-", ms=3, label=f"seed {entry['seed']}")
+    suite_name = table.get("validation_suite", "validation")
+    titles = (f"S, Eq. (RL5), on {suite_name}", f"mean IAE / best classical, {suite_name}")
+    for ax, title in zip(axes, titles, strict=True):
+        ax.axhline(1.0, color="gray", lw=1, ls="--")
+        ax.set_title(title)
+        ax.set_xlabel("agent decisions")
+        ax.grid(alpha=0.3)
+    axes[0].legend(fontsize=8)
+    figure.tight_layout()
+    atomic_write(path, lambda temporary: figure.savefig(temporary, dpi=110))
+    plt.close(figure)
+    return True
+
+
 def write_aggregate(table: Mapping[str, Any], folder: str | os.PathLike) -> dict[str, Path]:
-    """``seeds.md``, ``seeds.json`` and ``seeds.png`` in ``folder``, each written atomically."""
+    """``seeds.md``, ``seeds.json``, ``seeds.png`` and, when the seeds have learning curves,
+    ``seeds-curves.png`` in ``folder``, each written atomically."""
     from dvsa_gym.files import atomic_write_text, write_json
 
     folder = Path(folder)
@@ -470,4 +529,6 @@ def write_aggregate(table: Mapping[str, Any], folder: str | os.PathLike) -> dict
     atomic_write_text(paths["markdown"], markdown(table))
     write_json(paths["json"], table)
     plot(table, paths["figure"])
+    if plot_curves(table, folder / "seeds-curves.png"):
+        paths["curves"] = folder / "seeds-curves.png"
     return paths
