@@ -296,6 +296,52 @@ def validation() -> tuple[EvalCase, ...]:
     return _benchmark_families(VALIDATION_NOISY_SEEDS, VALIDATION_RANDOMIZED_SEEDS)
 
 
+def _reference_cases(
+    table: Sequence[tuple[str, Scenario]], noisy_seeds: Sequence[int], ideal_seeds: Sequence[int]
+) -> list[EvalCase]:
+    """One realistic case per (family, scenario) of ``table`` on ``noisy_seeds`` and, for
+    :data:`TEST_IDEAL_FAMILIES`, an ideal one on ``ideal_seeds`` (the nominal plant)."""
+    cases: list[EvalCase] = []
+    for family, scenario in table:
+        cases.append(
+            EvalCase(
+                name=scenario.name,
+                scenario=scenario,
+                family=family,
+                nonidealities="realistic",
+                seeds=tuple(noisy_seeds),
+            )
+        )
+        if family in TEST_IDEAL_FAMILIES:
+            cases.append(
+                EvalCase(
+                    name=f"{scenario.name} [ideal]",
+                    scenario=scenario,
+                    family=family,
+                    nonidealities="ideal",
+                    seeds=tuple(ideal_seeds),
+                )
+            )
+    return cases
+
+
+def _sensor_cases(scenarios: Sequence[Scenario], seeds: Sequence[int]) -> list[EvalCase]:
+    """The ``sensors`` family: 3 x the noise (``envelope-noisy``) and no actuation delay
+    (``envelope-no-delay``) on each of ``scenarios``, J and B drawn within +/- 40 %."""
+    return [
+        EvalCase(
+            name=f"{scenario.name} [{preset}]",
+            scenario=scenario,
+            family="sensors",
+            plant_label="random +/-40 %",
+            nonidealities=preset,
+            seeds=tuple(seeds),
+        )
+        for preset in ("envelope-noisy", "envelope-no-delay")
+        for scenario in scenarios
+    ]
+
+
 VALIDATION_ENVELOPE_NOISY_SEEDS = (1000, 1001)
 """Noise seeds of the ``validation-envelope`` suite's realistic cases (1000-1999: no other
 suite uses them)."""
@@ -326,27 +372,9 @@ def validation_envelope() -> tuple[EvalCase, ...]:
 
     table = scenarios()
     by_name = {scenario.name: scenario for _, scenario in table}
-    cases: list[EvalCase] = []
-    for family, scenario in table:
-        cases.append(
-            EvalCase(
-                name=scenario.name,
-                scenario=scenario,
-                family=family,
-                nonidealities="realistic",
-                seeds=VALIDATION_ENVELOPE_NOISY_SEEDS,
-            )
-        )
-        if family in TEST_IDEAL_FAMILIES:
-            cases.append(
-                EvalCase(
-                    name=f"{scenario.name} [ideal]",
-                    scenario=scenario,
-                    family=family,
-                    nonidealities="ideal",
-                    seeds=VALIDATION_ENVELOPE_IDEAL_SEEDS,
-                )
-            )
+    cases = _reference_cases(
+        table, VALIDATION_ENVELOPE_NOISY_SEEDS, VALIDATION_ENVELOPE_IDEAL_SEEDS
+    )
     randomized = [(f"val-step-{level}", "envelope") for level in range(NUM_PAPER_LEVELS)]
     for name, preset in [*randomized, ("val-step-0", "envelope-ideal")]:
         cases.append(
@@ -359,18 +387,8 @@ def validation_envelope() -> tuple[EvalCase, ...]:
                 seeds=VALIDATION_ENVELOPE_RANDOMIZED_SEEDS,
             )
         )
-    for preset in ("envelope-noisy", "envelope-no-delay"):
-        for name in ("val-step-1", "val-sine-2"):
-            cases.append(
-                EvalCase(
-                    name=f"{name} [{preset}]",
-                    scenario=by_name[name],
-                    family="sensors",
-                    plant_label="random +/-40 %",
-                    nonidealities=preset,
-                    seeds=VALIDATION_ENVELOPE_NOISY_SEEDS,
-                )
-            )
+    sensed = [by_name["val-step-1"], by_name["val-sine-2"]]
+    cases += _sensor_cases(sensed, VALIDATION_ENVELOPE_NOISY_SEEDS)
     return tuple(cases)
 
 
@@ -413,27 +431,7 @@ def test() -> tuple[EvalCase, ...]:
 
     table = scenarios()
     by_name = {scenario.name: scenario for _, scenario in table}
-    cases: list[EvalCase] = []
-    for family, scenario in table:
-        cases.append(
-            EvalCase(
-                name=scenario.name,
-                scenario=scenario,
-                family=family,
-                nonidealities="realistic",
-                seeds=TEST_NOISY_SEEDS,
-            )
-        )
-        if family in TEST_IDEAL_FAMILIES:
-            cases.append(
-                EvalCase(
-                    name=f"{scenario.name} [ideal]",
-                    scenario=scenario,
-                    family=family,
-                    nonidealities="ideal",
-                    seeds=TEST_IDEAL_SEEDS,
-                )
-            )
+    cases = _reference_cases(table, TEST_NOISY_SEEDS, TEST_IDEAL_SEEDS)
     for i, (symbol, field_name) in enumerate(MISMATCH_FIELDS.items()):
         for j, factor in enumerate(WIDE_MISMATCH_FACTORS):
             plant = NOMINAL.replace(**{field_name: getattr(NOMINAL, field_name) * factor})
@@ -472,18 +470,7 @@ def test() -> tuple[EvalCase, ...]:
             seeds=TEST_RANDOMIZED_SEEDS,
         )
     )
-    for preset in ("envelope-noisy", "envelope-no-delay"):
-        for name in ("test-step-2", "test-sine-2"):
-            cases.append(
-                EvalCase(
-                    name=f"{name} [{preset}]",
-                    scenario=by_name[name],
-                    family="sensors",
-                    plant_label="random +/-40 %",
-                    nonidealities=preset,
-                    seeds=TEST_NOISY_SEEDS,
-                )
-            )
+    cases += _sensor_cases([by_name["test-step-2"], by_name["test-sine-2"]], TEST_NOISY_SEEDS)
     return tuple(cases)
 
 
