@@ -24,9 +24,12 @@ Cases (ratio = ours / counterpart, or counterpart / ours for times, so > 1 is fa
 - ``residual``: ``gym.make("DVSA-TorqueResidual-v0")`` (the drc-i base at 10 kHz, zero
   residual) against ``Pendulum-v1``;
 - ``ppo``: SB3 PPO with ``train.py``'s defaults (64 envs, n_steps 128, batch 1024, 5 epochs,
-  64-64 MLP, 1 torch thread) on the residual ``VecEnv``, in agent decisions per second, against
-  the same PPO on 64 ``Pendulum-v1`` in SB3's ``DummyVecEnv``; with the share of wall time in the
-  env (``step_wait``), the policy (the rest of the rollout) and the update (``train``);
+  64-64 MLP, 1 torch thread) on the training envs ``train.py`` builds (base ``arc``, the envelope:
+  four blocks, one per sensor preset), in agent decisions per second, against the same PPO on 64
+  ``Pendulum-v1`` in SB3's ``DummyVecEnv``; with the share of wall time in the env
+  (``step_wait``), the policy (the rest of the rollout) and the update (``train``); and the same
+  PPO on the earlier default's task (``drc-i``, ``random``, ``training``: one block), so that a
+  slower code path and a costlier task are told apart;
 - ``torch threads``: one call of the 25-64-64-1 MLP on 16 rows, and one Adam step on 1024 rows,
   with 1 thread against torch's default of 2 (why ``train.py`` and ``evaluate.py`` use 1).
 
@@ -158,11 +161,23 @@ def ppo_rate(make_env: Callable[[], object], rollouts: int) -> dict[str, float]:
     }
 
 
-def residual_vec_env():
-    from agents.residual import ResidualVecEnv
+EARLIER_RECIPE = {"base": "drc-i", "scenario": "random", "nonidealities": "training"}
+"""The task of ``train.py``'s defaults before they moved to the envelope (docs/envelope.md): the
+row that shows whether the same task trains any slower."""
+
+
+def residual_vec_env(**changes: object):
+    """The training envs ``train.py`` builds with its defaults (``changes`` overriding them):
+    for the default ``--nonidealities envelope``, four blocks, one per sensor preset."""
+    from agents.residual.vec_env import training_vec_env
     from train import DEFAULTS, residual_config
 
-    return ResidualVecEnv(residual_config(dict(DEFAULTS)), DEFAULTS["n_envs"], seed=0)
+    options = {**DEFAULTS, **changes}
+    return training_vec_env(residual_config(options), options["n_envs"], seed=0)
+
+
+def earlier_recipe_vec_env():
+    return residual_vec_env(**EARLIER_RECIPE)
 
 
 def pendulum_vec_env():
@@ -236,6 +251,8 @@ def measure(quick: bool) -> dict[str, object]:
     rollouts = 1 if quick else 2
     out["ppo"] = {"reference": ppo_rate(pendulum_vec_env, rollouts)}
     out["ppo"]["ours"] = ppo_rate(residual_vec_env, rollouts)
+    out["ppo_earlier"] = {"reference": out["ppo"]["reference"]}
+    out["ppo_earlier"]["ours"] = ppo_rate(earlier_recipe_vec_env, rollouts)
     out["torch_threads"] = {"reference": torch_thread_times(2), "ours": torch_thread_times(1)}
     return out
 
@@ -294,6 +311,8 @@ def summarize(runs: list[dict]) -> list[dict[str, object]]:
     add("residual env (gym.make) vs Pendulum-v1", 1, "steps/s", ("residual",))
     add("PPO, train.py defaults, vs SB3 PPO on Pendulum-v1 (DummyVecEnv)", 64, "decisions/s",
         ("ppo",), ("decisions_per_s",), ("decisions_per_s",))  # fmt: skip
+    add("PPO, the earlier recipe's task (drc-i, random, training), vs the same", 64,
+        "decisions/s", ("ppo_earlier",), ("decisions_per_s",), ("decisions_per_s",))  # fmt: skip
     for name, label in (("inference_16", "MLP call, 16 rows"), ("update_1024", "Adam step, 1024")):
         add(f"torch, 1 thread vs 2: {label}", 1, "s", ("torch_threads",), (name,), (name,),
             faster_is_less=True)  # fmt: skip
@@ -310,8 +329,12 @@ def main() -> None:
     runs = [measure(args.quick) for _ in range(repeats)]
     rows = summarize(runs)
     ppo = {
-        side: {k: median_of(runs, "ppo", side, k) for k in runs[0]["ppo"][side]}
-        for side in ("ours", "reference")
+        side: {k: median_of(runs, *keys, k) for k in runs[0]["ppo"]["ours"]}
+        for side, keys in (
+            ("ours", ("ppo", "ours")),
+            ("earlier", ("ppo_earlier", "ours")),
+            ("reference", ("ppo", "reference")),
+        )
     }
     results: dict[str, object] = {
         "machine": f"{platform.processor() or platform.machine()}, {os.cpu_count()} cores",
@@ -333,7 +356,11 @@ def main() -> None:
             f"| {row['case']} | {row['N']} | {fmt.format(row['ours'])} {row['unit']} | "
             f"{fmt.format(row['reference'])} {row['unit']} | {row['ratio']:.3g} |"
         )
-    for side, name in (("ours", "residual PPO"), ("reference", "Pendulum-v1 PPO")):
+    for side, name in (
+        ("ours", "residual PPO (train.py defaults)"),
+        ("earlier", "residual PPO (the earlier recipe's task)"),
+        ("reference", "Pendulum-v1 PPO"),
+    ):
         s = ppo[side]
         print(
             f"\n{name}: {s['decisions_per_s']:,.0f} decisions/s; wall time: env "
