@@ -113,7 +113,6 @@ def test_control_metrics_and_reward_follow_the_true_torque_of_every_control_peri
         assert metrics["max_abs_error"] == peak[i]
 
 
-
 @pytest.mark.parametrize("lowpass", [False, True])
 def test_features_are_eq_rl2_entry_by_entry(lowpass):
     """Eq. (RL2) written out with NumPy column by column (docs/residual.md), against
@@ -167,6 +166,7 @@ def test_features_are_eq_rl2_entry_by_entry(lowpass):
     assert out.dtype == np.float32 and out.shape == (n, 25 + lowpass)
     np.testing.assert_allclose(out, expected, rtol=1e-6, atol=0)
     assert (np.abs(out) == 10.0).any()  # the clip was exercised
+
 
 def test_bad_residual_config_names_the_field():
     with pytest.raises(ValueError, match="base"):
@@ -419,6 +419,27 @@ def test_family_validator_scores_what_evaluate_scores():
         iae = [np.sum(np.abs(e.torque - e.torque_ref)[1:]) * 1e-4 for e in result.episodes["drc-i"]]
         assert scores.iae[case.family] == pytest.approx(np.mean(iae), rel=1e-6)
     assert scores.terminated == 0 and scores.refused_switches == 0
+
+
+def test_family_validator_scores_what_evaluate_scores_with_arc_on_the_envelope_presets():
+    """The envelope's selection suite runs ``arc`` (its observer gain depends on the sensors)
+    under the envelope's presets: random +/-40 % plants, ideal and 3x-noise sensors."""
+    from agents import make_controller
+    from agents.evaluation import run_case
+    from agents.evaluation.suites import EvalCase
+    from agents.residual.validation import FamilyValidator
+
+    suite = (
+        EvalCase(
+            "ideal", _tiny_step(2), "randomized-40", nonidealities="envelope-ideal", seeds=(3,)
+        ),
+        EvalCase("noisy", _tiny_step(1), "sensors", nonidealities="envelope-noisy", seeds=(4, 5)),
+    )
+    scores = FamilyValidator(ResidualConfig(base="arc"), suite).run_base()
+    for case in suite:
+        result = run_case(case, {"arc": make_controller("arc")})
+        iae = [np.sum(np.abs(e.torque - e.torque_ref)[1:]) * 1e-4 for e in result.episodes["arc"]]
+        assert scores.iae[case.family] == pytest.approx(np.mean(iae), rel=1e-6)
 
 
 def test_model_actor_is_exactly_sb3_predict():
