@@ -1,6 +1,7 @@
 """The switch-gate probe of docs/residual.md: a residual model trained without the gate (the
 shipped one by default) on Fig. 8's application scenario, as trained and with ``switch_gate``
-turned on at inference only, beside its base DRC-I. A diagnostic, not a shipped configuration.
+turned on at inference only, beside its base controller alone (``drc-i`` for the earlier
+release's model that docs/residual.md reports). A diagnostic, not a shipped configuration.
 
     python benchmarks/switch_gate_probe.py                 # ~3 min on the 2-core machine
     python benchmarks/switch_gate_probe.py --model DIR     # a model folder or .zip
@@ -33,8 +34,9 @@ def main() -> None:
     gated = ResidualPolicy(
         trained.model, dataclasses.replace(trained.config, switch_gate=True), trained.params
     )
+    base = trained.config.base if trained.config.base != "none" else "drc-i"
     policies = {
-        "drc-i": make_controller("drc-i"),
+        base: make_controller(base),
         "residual (as trained)": trained,
         "residual + switch gate at inference": gated,
     }
