@@ -111,7 +111,7 @@ RESUME_HELP = (
 
 def _ray_flags() -> argparse.ArgumentParser:
     """The flags that hand the run to Ray (agents/residual/sweep.py) instead of training here."""
-    parser = argparse.ArgumentParser(add_help=False)
+    parser = argparse.ArgumentParser(add_help=False, allow_abbrev=False)  # --seed is not --seeds
     group = parser.add_argument_group(
         'several seeds on Ray (pip install -e ".[ray]"; docs/distributed.md)'
     )

@@ -187,3 +187,9 @@ def test_train_py_selects_on_the_suite_it_is_told_and_refuses_the_test_suite():
     assert options["validation_suite"] == "validation"
     with pytest.raises(SystemExit):
         train.parse_args(["--validation-suite", "test"])
+
+
+def test_train_py_seed_is_one_seed_here_not_an_abbreviation_of_the_ray_seeds_flag():
+    ray, rest = train.RAY_FLAGS.parse_known_args(["--seed", "3", "--timesteps", "64"])
+    assert ray.seeds is None and rest == ["--seed", "3", "--timesteps", "64"]
+    assert train.parse_args(["--seed", "3"])["seed"] == 3
