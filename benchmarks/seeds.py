@@ -31,6 +31,7 @@ import train  # noqa: E402
 from agents.classical import CONTROLLER_NAMES  # noqa: E402
 from agents.evaluation.suites import suite_names  # noqa: E402
 from agents.residual.config import yardstick_base  # noqa: E402
+from agents.residual.run import validation_suite_of  # noqa: E402
 from agents.residual.seeds import (  # noqa: E402
     aggregate,
     classical_reference,
@@ -110,7 +111,7 @@ def main(argv: list[str] | None = None) -> int:
             config = Path(result["out"]) / "config.json"
             if "validation_suite" not in result and config.is_file():
                 options = json.loads(config.read_text(encoding="utf-8")).get("options", {})
-                result["validation_suite"] = options.get("validation_suite", "validation")
+                result["validation_suite"] = validation_suite_of(options)
     else:
         if args.timesteps is not None:
             train_flags = [*train_flags, "--timesteps", str(args.timesteps)]
@@ -192,7 +193,7 @@ def write_docs(table: dict, paths: dict, base: str, label: str | None = None) ->
             title,
             "",
             f"`{table['command']}` (written by `benchmarks/seeds.py --docs`; each seed's model",
-            f"chosen by the suite `{table.get('validation_suite', 'validation')}`, scored once "
+            f"chosen by the suite `{validation_suite_of(table)}`, scored once "
             "on the sealed suite `test`,",
             "docs/envelope.md).",
             "",

@@ -227,6 +227,22 @@ def test_interrupted_training_leaves_a_checkpoint_that_resume_continues(tmp_path
     assert train.main([*args, "--resume", str(out / "checkpoint.zip")]) == 2  # says which file
 
 
+def test_resuming_a_run_from_before_validation_suite_keeps_the_suite_it_selected_on(tmp_path):
+    """A folder written before --validation-suite existed selected on ``validation``; resuming it
+    with today's defaults (``validation-envelope``) must not compare S across two suites."""
+    out = tmp_path / "model"
+    args = [*TINY, "--base", "none", "--out", str(out), "--logdir", str(tmp_path / "runs")]
+    assert train.main(args) == 0
+    config = json.loads((out / "config.json").read_text())
+    del config["options"]["validation_suite"]  # as an older train.py wrote it
+    (out / "config.json").write_text(json.dumps(config))
+    more = [*args, "--timesteps", "384", "--resume", str(out / "checkpoint.zip")]
+    assert train.main(more) == 0
+    assert json.loads((out / "config.json").read_text())["options"]["validation_suite"] == (
+        "validation"
+    )
+
+
 def test_missing_corrupt_or_mismatched_model_is_refused(tmp_path):
     with pytest.raises(ValueError, match="does not exist"):
         load_policy(tmp_path / "nothing")

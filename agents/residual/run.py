@@ -103,6 +103,15 @@ TASK_OPTIONS = (
     "nonidealities",
 )
 """train.py's options that are fields of the :class:`ResidualConfig` (the task)."""
+OPTIONS_BEFORE_THEY_EXISTED = {"validation_suite": "validation"}
+"""The value an option had, in effect, in run folders written before it was an option: such a
+folder is read, and resumed, as what it was (its kept model's S was computed on ``validation``)."""
+
+
+def validation_suite_of(options: dict[str, Any]) -> str:
+    """The suite a run's model selection scores on (``validation_suite``; a run folder from
+    before the option: :data:`OPTIONS_BEFORE_THEY_EXISTED`)."""
+    return options.get("validation_suite", OPTIONS_BEFORE_THEY_EXISTED["validation_suite"])
 
 
 class Refused(ValueError):
@@ -146,7 +155,8 @@ def _resume_plan(options: dict[str, Any], out: Path) -> dict[str, Any]:
         )
     given = set(options.get("given", ()))
     if previous is not None:  # the run's other options carry over unless a flag changes them
-        for key, value in previous.get("options", {}).items():
+        carried = {**OPTIONS_BEFORE_THEY_EXISTED, **previous.get("options", {})}
+        for key, value in carried.items():
             if key in options and key not in given and key not in (*TASK_OPTIONS, "out"):
                 options[key] = value
     if "algo" in given and options["algo"] != algo:
@@ -387,7 +397,7 @@ def run(options: dict[str, Any], command: str) -> int:
     if options["selection"] == "families":
         previous_best = kept["selected"] if kept and kept["role"] == "selected" else None
         reference = options.get("validation_reference")
-        cases = suite(options.get("validation_suite", "validation"))
+        cases = suite(validation_suite_of(options))
         selection = FamilySelection(
             FamilyValidator(config, cases),
             out / MODEL_FILE,

@@ -32,6 +32,7 @@ import numpy as np
 
 from agents.evaluation.intervals import bootstrap_interval, iqm
 from agents.evaluation.suites import suite
+from agents.residual.run import validation_suite_of
 
 IQM_FLOOR = 1.0
 """Issue 14: the IQM over seeds of IAE / best classical IAE, per family, at most this."""
@@ -138,7 +139,7 @@ def train_seed(options: dict[str, Any]) -> dict[str, Any]:
         "logdir": str(options["logdir"]),
         "suite": suite_name,
         "base": options["base"],
-        "validation_suite": options.get("validation_suite", "validation"),
+        "validation_suite": validation_suite_of(options),
         "status": "failed",
         "error": None,
     }
@@ -183,7 +184,7 @@ def validation_scores(options: dict[str, Any], name: str) -> dict[str, Any]:
     from agents.residual.validation import FamilyValidator
 
     torch.set_num_threads(1)
-    cases = suite(options.get("validation_suite", "validation"))
+    cases = suite(validation_suite_of(options))
     validator = FamilyValidator(residual_config(options), cases)
     return dataclasses.asdict(validator.run_controller(name))
 
@@ -337,9 +338,7 @@ def aggregate(
     return {
         "suite": reference["suite"],
         "base": base,
-        "validation_suite": next(
-            (r["validation_suite"] for r in results if "validation_suite" in r), "validation"
-        ),
+        "validation_suite": validation_suite_of(results[0] if results else {}),
         "base_counts": base_counts,
         "rows": rows,
         "seeds": seeds,
@@ -501,7 +500,7 @@ def plot_curves(table: Mapping[str, Any], path: str | os.PathLike) -> bool:
         curve = np.asarray(entry["curve"])
         for ax, column in zip(axes, (1, 2), strict=True):
             ax.plot(curve[:, 0], curve[:, column], "o-", ms=3, label=f"seed {entry['seed']}")
-    suite_name = table.get("validation_suite", "validation")
+    suite_name = validation_suite_of(table)
     titles = (f"S, Eq. (RL5), on {suite_name}", f"mean IAE / best classical, {suite_name}")
     for ax, title in zip(axes, titles, strict=True):
         ax.axhline(1.0, color="gray", lw=1, ls="--")
