@@ -13,6 +13,7 @@ them into cases (which sensors, which plants, which seeds).
 
 from __future__ import annotations
 
+from agents.evaluation.sealed import level_chirps, level_sines, level_steps
 from dvsa_gym.scenarios import (
     ContactEvent,
     Disturbance,
@@ -24,12 +25,7 @@ from dvsa_gym.scenarios import (
 DURATION = 1.0
 """Length of every scenario of the suite [s]."""
 
-step, ramp, sine, chirp = (
-    ReferenceSegment.step,
-    ReferenceSegment.ramp,
-    ReferenceSegment.sine,
-    ReferenceSegment.chirp,
-)
+step, ramp = ReferenceSegment.step, ReferenceSegment.ramp
 
 STEPS = {0: 1.5, 1: -3.0, 2: 0.2, 3: 4.0}
 """Level -> step size [Nm] of the ``step`` family (none of them a size of ``test``'s)."""
@@ -49,19 +45,7 @@ def _scenario(name: str, reference, description: str, **fields) -> Scenario:
 
 def scenarios() -> tuple[tuple[str, Scenario], ...]:
     """(family, scenario) of the suite, in table order."""
-    out: list[tuple[str, Scenario]] = []
-    for level, value in STEPS.items():
-        out.append(
-            (
-                "step",
-                _scenario(
-                    f"val-step-{level}",
-                    [step(0.0, 0.0), step(0.05, value)],
-                    f"A {value:g} Nm step at level {level}.",
-                    initial_level=level,
-                ),
-            )
-        )
+    out = level_steps("val", STEPS, DURATION)
     out += [
         (
             "step-reversal",
@@ -100,32 +84,8 @@ def scenarios() -> tuple[tuple[str, Scenario], ...]:
             ),
         ),
     ]
-    for level, (frequency, amplitude, offset) in SINES.items():
-        out.append(
-            (
-                "sine",
-                _scenario(
-                    f"val-sine-{level}",
-                    [sine(0.0, amplitude, frequency, offset=offset)],
-                    f"{amplitude:g} Nm, {frequency:g} Hz sine on a {offset:g} Nm offset, "
-                    f"level {level}.",
-                    initial_level=level,
-                ),
-            )
-        )
-    for level, (f0, f1, amplitude, offset) in CHIRPS.items():
-        out.append(
-            (
-                "chirp",
-                _scenario(
-                    f"val-chirp-{level}",
-                    [chirp(0.0, amplitude, f0, f1, DURATION, offset=offset)],
-                    f"{amplitude:g} Nm chirp {f0:g} -> {f1:g} Hz over 1 s on {offset:g} Nm, "
-                    f"level {level}.",
-                    initial_level=level,
-                ),
-            )
-        )
+    out += level_sines("val", SINES, DURATION)
+    out += level_chirps("val", CHIRPS, DURATION)
     out += [
         (
             "switch-loaded",

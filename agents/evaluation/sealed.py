@@ -32,24 +32,76 @@ def _scenario(name: str, duration: float, reference, description: str, **fields)
 
 STEPS = {0: 0.5, 1: 5.0, 2: 2.0, 3: 3.0}
 """Level -> step size [Nm] of the ``step`` family (sizes the benchmark's 1 Nm does not have)."""
+SINES = {0: (5.0, 1.5, 1.0), 1: (50.0, 0.4, 0.0), 2: (20.0, 1.0, -1.0), 3: (40.0, 0.5, 0.5)}
+"""Level -> (frequency [Hz], amplitude [Nm], offset [Nm]) of the ``sine`` family."""
+CHIRPS = {1: (1.0, 50.0, 0.4, 0.0), 2: (2.0, 60.0, 0.4, 1.0), 3: (1.0, 100.0, 0.25, 0.0)}
+"""Level -> (f_0 [Hz], f_1 [Hz], amplitude [Nm], offset [Nm]) of the ``chirp`` family (1 s
+sweeps)."""
+
+
+def level_steps(
+    prefix: str, sizes: dict[int, float], duration: float
+) -> list[tuple[str, Scenario]]:
+    """``step`` scenarios ``<prefix>-step-<level>``: a step to ``sizes[level]`` [Nm] at 0.05 s."""
+    return [
+        (
+            "step",
+            _scenario(
+                f"{prefix}-step-{level}",
+                duration,
+                [step(0.0, 0.0), step(0.05, value)],
+                f"A {value:g} Nm step at level {level}.",
+                initial_level=level,
+            ),
+        )
+        for level, value in sizes.items()
+    ]
+
+
+def level_sines(
+    prefix: str, table: dict[int, tuple[float, float, float]], duration: float
+) -> list[tuple[str, Scenario]]:
+    """``sine`` scenarios ``<prefix>-sine-<level>`` from (frequency, amplitude, offset)."""
+    return [
+        (
+            "sine",
+            _scenario(
+                f"{prefix}-sine-{level}",
+                duration,
+                [sine(0.0, amplitude, frequency, offset=offset)],
+                f"{amplitude:g} Nm, {frequency:g} Hz sine on a {offset:g} Nm offset, "
+                f"level {level}.",
+                initial_level=level,
+            ),
+        )
+        for level, (frequency, amplitude, offset) in table.items()
+    ]
+
+
+def level_chirps(
+    prefix: str, table: dict[int, tuple[float, float, float, float]], duration: float
+) -> list[tuple[str, Scenario]]:
+    """``chirp`` scenarios ``<prefix>-chirp-<level>`` from (f_0, f_1, amplitude, offset): one
+    sweep over the whole ``duration``."""
+    return [
+        (
+            "chirp",
+            _scenario(
+                f"{prefix}-chirp-{level}",
+                duration,
+                [chirp(0.0, amplitude, f0, f1, duration, offset=offset)],
+                f"{amplitude:g} Nm chirp {f0:g} -> {f1:g} Hz over {duration:g} s on "
+                f"{offset:g} Nm, level {level}.",
+                initial_level=level,
+            ),
+        )
+        for level, (f0, f1, amplitude, offset) in table.items()
+    ]
 
 
 def scenarios() -> tuple[tuple[str, Scenario], ...]:
     """(family, scenario) of the sealed suite, in table order."""
-    out: list[tuple[str, Scenario]] = []
-    for level, value in STEPS.items():
-        out.append(
-            (
-                "step",
-                _scenario(
-                    f"test-step-{level}",
-                    0.8,
-                    [step(0.0, 0.0), step(0.05, value)],
-                    f"A {value:g} Nm step at level {level}.",
-                    initial_level=level,
-                ),
-            )
-        )
+    out = level_steps("test", STEPS, 0.8)
     out += [
         (
             "step-reversal",
@@ -92,43 +144,8 @@ def scenarios() -> tuple[tuple[str, Scenario], ...]:
             ),
         ),
     ]
-    for level, (frequency, amplitude, offset) in {
-        0: (5.0, 1.5, 1.0),
-        1: (50.0, 0.4, 0.0),
-        2: (20.0, 1.0, -1.0),
-        3: (40.0, 0.5, 0.5),
-    }.items():
-        out.append(
-            (
-                "sine",
-                _scenario(
-                    f"test-sine-{level}",
-                    0.8,
-                    [sine(0.0, amplitude, frequency, offset=offset)],
-                    f"{amplitude:g} Nm, {frequency:g} Hz sine on a {offset:g} Nm offset, "
-                    f"level {level}.",
-                    initial_level=level,
-                ),
-            )
-        )
-    for level, (f0, f1, amplitude, offset) in {
-        1: (1.0, 50.0, 0.4, 0.0),
-        2: (2.0, 60.0, 0.4, 1.0),
-        3: (1.0, 100.0, 0.25, 0.0),
-    }.items():
-        out.append(
-            (
-                "chirp",
-                _scenario(
-                    f"test-chirp-{level}",
-                    1.0,
-                    [chirp(0.0, amplitude, f0, f1, 1.0, offset=offset)],
-                    f"{amplitude:g} Nm chirp {f0:g} -> {f1:g} Hz over 1 s on {offset:g} Nm, "
-                    f"level {level}.",
-                    initial_level=level,
-                ),
-            )
-        )
+    out += level_sines("test", SINES, 0.8)
+    out += level_chirps("test", CHIRPS, 1.0)
     out += [
         (
             "switch-loaded",
