@@ -325,6 +325,26 @@ def _reference_cases(
     return cases
 
 
+def _randomized_40_cases(
+    by_name: Mapping[str, Scenario], prefix: str, ideal_level: int, seeds: Sequence[int]
+) -> list[EvalCase]:
+    """The ``randomized-40`` family: J and B drawn within +/- 40 % (``envelope``) on the step
+    scenarios ``<prefix>-step-<level>`` of every level, and with ideal sensors
+    (``envelope-ideal``) on the one of ``ideal_level``, one plant draw per seed."""
+    levels = [(level, "envelope", "") for level in range(NUM_PAPER_LEVELS)]
+    return [
+        EvalCase(
+            name=f"{prefix}-step-{level} [random +/-40 %{suffix}]",
+            scenario=by_name[f"{prefix}-step-{level}"],
+            family="randomized-40",
+            plant_label="random +/-40 %",
+            nonidealities=preset,
+            seeds=tuple(seeds),
+        )
+        for level, preset, suffix in [*levels, (ideal_level, "envelope-ideal", ", ideal sensors")]
+    ]
+
+
 def _sensor_cases(scenarios: Sequence[Scenario], seeds: Sequence[int]) -> list[EvalCase]:
     """The ``sensors`` family: 3 x the noise (``envelope-noisy``) and no actuation delay
     (``envelope-no-delay``) on each of ``scenarios``, J and B drawn within +/- 40 %."""
@@ -375,18 +395,7 @@ def validation_envelope() -> tuple[EvalCase, ...]:
     cases = _reference_cases(
         table, VALIDATION_ENVELOPE_NOISY_SEEDS, VALIDATION_ENVELOPE_IDEAL_SEEDS
     )
-    randomized = [(f"val-step-{level}", "envelope") for level in range(NUM_PAPER_LEVELS)]
-    for name, preset in [*randomized, ("val-step-0", "envelope-ideal")]:
-        cases.append(
-            EvalCase(
-                name=f"{name} [random +/-40 %{', ideal sensors' if preset != 'envelope' else ''}]",
-                scenario=by_name[name],
-                family="randomized-40",
-                plant_label="random +/-40 %",
-                nonidealities=preset,
-                seeds=VALIDATION_ENVELOPE_RANDOMIZED_SEEDS,
-            )
-        )
+    cases += _randomized_40_cases(by_name, "val", 0, VALIDATION_ENVELOPE_RANDOMIZED_SEEDS)
     sensed = [by_name["val-step-1"], by_name["val-sine-2"]]
     cases += _sensor_cases(sensed, VALIDATION_ENVELOPE_NOISY_SEEDS)
     return tuple(cases)
@@ -449,27 +458,7 @@ def test() -> tuple[EvalCase, ...]:
                         seeds=TEST_IDEAL_SEEDS,
                     )
                 )
-    for level in range(NUM_PAPER_LEVELS):
-        cases.append(
-            EvalCase(
-                name=f"test-step-{level} [random +/-40 %]",
-                scenario=by_name[f"test-step-{level}"],
-                family="randomized-40",
-                plant_label="random +/-40 %",
-                nonidealities="envelope",
-                seeds=TEST_RANDOMIZED_SEEDS,
-            )
-        )
-    cases.append(
-        EvalCase(
-            name="test-step-3 [random +/-40 %, ideal sensors]",
-            scenario=by_name["test-step-3"],
-            family="randomized-40",
-            plant_label="random +/-40 %",
-            nonidealities="envelope-ideal",
-            seeds=TEST_RANDOMIZED_SEEDS,
-        )
-    )
+    cases += _randomized_40_cases(by_name, "test", 3, TEST_RANDOMIZED_SEEDS)
     cases += _sensor_cases([by_name["test-step-2"], by_name["test-sine-2"]], TEST_NOISY_SEEDS)
     return tuple(cases)
 
