@@ -1,0 +1,78 @@
+"""Where the time goes (the README's "Speed" notes): ``cProfile`` of the native vector env's long
+run at N = 4096 with random actions, with the rows reset per step, and of the training envs of
+``train.py``'s defaults (four sensor-preset blocks of the residual task on ``arc``).
+
+    python benchmarks/env_profile.py      # ~10 s; profiled, so slower than env_speed.py's rates
+
+The rates themselves come from ``benchmarks/env_speed.py``; this prints the top functions by own
+time, with their own and cumulative time per (vector) step.
+"""
+
+from __future__ import annotations
+
+import cProfile
+import pstats
+
+import gymnasium as gym
+import numpy as np
+
+import dvsa_gym  # noqa: F401  (registers the ids)
+
+STEPS = 3000
+TOP = 8
+
+
+def _print_top(profile: cProfile.Profile, steps: int) -> None:
+    stats = pstats.Stats(profile)
+    rows = sorted(stats.stats.items(), key=lambda item: item[1][2], reverse=True)[:TOP]  # type: ignore[attr-defined]
+    for (path, line, name), (calls, _, own, cumulative, _) in rows:
+        where = f"{path.rsplit('/', 2)[-2]}/{path.rsplit('/', 1)[-1]}:{line}({name})"
+        print(
+            f"  own {1e3 * own / steps:6.3f}, cumulative {1e3 * cumulative / steps:6.3f} ms per "
+            f"step   {calls:6d} calls   {where}"
+        )
+
+
+def vector_long(num_envs: int = 4096) -> None:
+    env = gym.make_vec("DVSA-Torque-v0", num_envs=num_envs, vectorization_mode="vector_entry_point")
+    env.action_space.seed(0)
+    env.reset(seed=0)
+    actions = [env.action_space.sample() for _ in range(16)]
+    for i in range(5):
+        env.step(actions[i])
+    resets = []
+    profile = cProfile.Profile()
+    profile.enable()
+    for i in range(STEPS):
+        _, _, terminated, truncated, _ = env.step(actions[i % 16])
+        resets.append(int(np.count_nonzero(terminated | truncated)))
+    profile.disable()
+    resets = np.asarray(resets)
+    print(
+        f"native vector env, N = {num_envs}, {STEPS} steps of random actions: "
+        f"{resets.mean():.2f} rows end per step, {np.mean(resets > 0):.0%} of steps end one or more"
+    )
+    _print_top(profile, STEPS)
+
+
+def training_envs() -> None:
+    from agents.residual.vec_env import training_vec_env
+    from train import DEFAULTS, residual_config
+
+    env = training_vec_env(residual_config(dict(DEFAULTS)), DEFAULTS["n_envs"], seed=0)
+    env.reset()
+    action = np.zeros((env.num_envs, 1), dtype=np.float32)
+    for _ in range(100):
+        env.step(action)
+    profile = cProfile.Profile()
+    profile.enable()
+    for _ in range(STEPS):
+        env.step(action)
+    profile.disable()
+    print(f"train.py's training envs (defaults, {env.num_envs} rows), {STEPS} vector steps:")
+    _print_top(profile, STEPS)
+
+
+if __name__ == "__main__":
+    vector_long()
+    training_envs()
