@@ -12,11 +12,15 @@ from __future__ import annotations
 
 import cProfile
 import pstats
+import sys
+from pathlib import Path
 
 import gymnasium as gym
 import numpy as np
 
-import dvsa_gym  # noqa: F401  (registers the ids)
+sys.path.insert(0, str(Path(__file__).resolve().parents[1]))  # train.py, agents, dvsa_gym
+
+import dvsa_gym  # noqa: E402, F401  (registers the ids)
 
 STEPS = 3000
 TOP = 8

@@ -750,9 +750,10 @@ def fill_schedules(
     motor_disturbances,
     load_disturbances,
     windows,
+    stop_column,
 ):
     """The per-step schedules of a scenario window refill, written in the window layout:
-    column c of row i (c >= ``first_column``) is step ``window_start[i] + c`` at
+    column c of row i (``first_column`` <= c < ``stop_column``) is step ``window_start[i] + c`` at
     t = (window_start[i] + c) control_period [s]. The rules of
     :meth:`dvsa_gym.scenarios.ScenarioBatch.schedules_rows`, in the same arithmetic:
 
@@ -772,12 +773,13 @@ def fill_schedules(
         motor_disturbances, load_disturbances: (start, end, amplitude, omega, phase), each
             (D, N), padded with start = end = 0 (never active).
         windows: (motor (W, N), load (W, N), level (W, N), contact (W, N)) to write.
+        stop_column: one past the last window column to fill (<= W).
     """
     initial_level, request_t, request_level = levels
     initial_contact, event_t, event_on = contacts
     motor_window, load_window, level_window, contact_window = windows
     for first in range(0, rows.shape[0], SCHEDULE_TILE):  # the tile's schedules stay in cache
-        for c in range(first_column, level_window.shape[0]):
+        for c in range(first_column, min(stop_column, level_window.shape[0])):
             for r in range(first, min(first + SCHEDULE_TILE, rows.shape[0])):
                 i = rows[r]
                 t = (window_start[i] + c) * control_period
@@ -799,11 +801,18 @@ def fill_schedules(
 
 @njit(cache=True, error_model="numpy")
 def fill_reference(
-    rows, first_column, window_start, control_period, piece_start, coefficients, window
+    rows,
+    first_column,
+    window_start,
+    control_period,
+    piece_start,
+    coefficients,
+    window,
+    stop_column,
 ):
     """The torque reference of a window refill, Eq. (S5), written in the window layout:
-    column c of row i (c >= ``first_column``) is r(t) at t = (window_start[i] + c)
-    control_period [s].
+    column c of row i (``first_column`` <= c < ``stop_column``, at most W) is r(t) at
+    t = (window_start[i] + c) control_period [s].
 
     The piece at t is the number of piece starts <= t (``piece_start`` (P + 1, N), strictly
     increasing, padded with inf; ``coefficients`` (6, N, P + 1) = (a_0, a_1, A, b_0, b_1,
@@ -823,7 +832,7 @@ def fill_reference(
     )
     starts = piece_start.shape[0]
     for first in range(0, rows.shape[0], SCHEDULE_TILE):
-        for c in range(first_column, window.shape[0]):
+        for c in range(first_column, min(stop_column, window.shape[0])):
             for r in range(first, min(first + SCHEDULE_TILE, rows.shape[0])):
                 i = rows[r]
                 t = (window_start[i] + c) * control_period

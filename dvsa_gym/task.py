@@ -47,7 +47,13 @@ WORST_STEP_REWARD = -(1.0 + EFFORT_WEIGHT + REFUSAL_WEIGHT)
 TRUTH_KEYS = ("torque", "deflection", "stiffness", "time_s", "torque_ref", "motor_torque")
 """The float entries of ``info``, in the row order of :meth:`Task.truth`."""
 WINDOW_STEPS = 1024
-"""Control steps of scenario sampled per window refill (plus the preview horizon)."""
+"""Control steps of one scenario window (plus the preview horizon): the window restarts at the
+current step every ``WINDOW_STEPS`` - 1 steps."""
+FILL_CHUNK = 64
+"""Window columns sampled ahead at a time (at least 2 are used): the windows are filled up to a
+frontier that moves ``FILL_CHUNK`` columns on when the next step would reach it, so a row reset
+mid-window samples at most ``FILL_CHUNK`` + preview columns instead of the rest of the window
+(``benchmarks/env_speed.py``, the long run). The values are the same for any chunk."""
 CONTROL_PERIOD_RANGE = (1e-5, 1e-2)
 """Allowed control period T [s]: 100 kHz to 100 Hz (docs/env.md). The env's memory grows with
 the preview horizon / T, and below 1e-5 s the float64 time grid loses its resolution."""
@@ -244,8 +250,13 @@ class Task:
         # step reads one contiguous (N,) slice of each array; the window is refilled before the
         # next step would read past its end. Steps read the schedules at their column and the
         # next, so those need WINDOW_STEPS columns; the reference needs the preview beyond.
-        self._window_size = WINDOW_STEPS + int(self._preview_offsets[-1])
-        self._lookahead = 1 + int(self._preview_offsets[-1])
+        # Columns are sampled only up to a frontier F, the same for every row: the schedules
+        # hold columns [0, F) and the reference [0, F + preview); F moves FILL_CHUNK columns
+        # on when the next step would reach it, and the window restarts at its end.
+        self._preview_columns = int(self._preview_offsets[-1])
+        self._window_size = WINDOW_STEPS + self._preview_columns
+        self._frontier = 0
+        self._chunk = max(int(FILL_CHUNK), 2)  # a step reads its column and the next
         self._window_start = np.zeros(num_envs, dtype=np.int64)
         self._window = np.zeros((self._window_size, num_envs))
         shape = (WINDOW_STEPS, num_envs)
@@ -302,8 +313,11 @@ class Task:
         self._has_contact_events = batch.has_contact_events
         if rows.size == n:  # every row starts at step 0: restart the window grid
             self._window_start[:] = 0
+            self._frontier = min(self._chunk, WINDOW_STEPS)
             self._fill_window(rows, 0)
         else:  # the new episodes start at the current column of the shared grid
+            if self._frontier == 0:  # no row has started yet
+                self._frontier = min(self._chunk, WINDOW_STEPS)
             self._window_start[rows] = -column
             self._fill_window(rows, column)
         self.requested_level[rows] = initial_level[rows]
@@ -314,19 +328,36 @@ class Task:
 
     def _fill_window(self, rows: np.ndarray, first_column: int) -> None:
         """Sample the scenario of ``rows`` on the control grid into the window columns
-        ``first_column`` ... (column c of row i is its step ``window_start[i] + c``): reference,
+        ``first_column`` up to the frontier (column c of row i is its step
+        ``window_start[i] + c``): reference (with the preview beyond the frontier),
         disturbances, stiffness request and contact, so that each step is a look-up."""
         if rows.size == 0:
             return
+        stop = self._frontier
         dt = self.config.control_period
+        start = self._window_start
         # each written into its window in one compiled pass
-        self.batch.reference_into(rows, first_column, self._window_start, dt, self._window)
-        self.batch.schedules_into(rows, first_column, self._window_start, dt, self._windows[1:])
+        self.batch.reference_into(
+            rows, first_column, start, dt, self._window, stop + self._preview_columns
+        )
+        self.batch.schedules_into(rows, first_column, start, dt, self._windows[1:], stop)
 
-    def _refill_windows(self) -> None:
-        """Start a new window at the current step of every row (when the next step would run
-        past the end of the current one)."""
+    def _advance_frontier(self) -> None:
+        """Called when the next step would read at or past the frontier: sample the next
+        ``FILL_CHUNK`` columns of every row, or, at the end of the window, start a new one at
+        the current step of every row."""
+        frontier = self._frontier
+        if frontier < WINDOW_STEPS:  # the reference holds the preview beyond the frontier
+            self._frontier = stop = min(frontier + self._chunk, WINDOW_STEPS)
+            rows, start, preview = self._rows, self._window_start, self._preview_columns
+            dt = self.config.control_period
+            self.batch.reference_into(
+                rows, frontier + preview, start, dt, self._window, stop + preview
+            )
+            self.batch.schedules_into(rows, frontier, start, dt, self._windows[1:], stop)
+            return
         self._window_start[:] = self.step_count
+        self._frontier = min(self._chunk, WINDOW_STEPS)
         self._fill_window(self._rows, 0)
 
     def torque_reference(self) -> np.ndarray:
@@ -373,8 +404,8 @@ class Task:
             raise ValueError(
                 f"level_request must be in [0, {self.params.num_levels - 1}], got {level_request}"
             ) from None
-        if column + 1 + self._lookahead >= self._window_size:
-            self._refill_windows()  # the next step would read past the end of the window
+        if column + 2 >= self._frontier:  # the next step reads columns column + 1, + 2
+            self._advance_frontier()
         return reward, terminated, truncated
 
     def step_observe(
@@ -392,7 +423,7 @@ class Task:
         (N,) intp must be C-contiguous (what :func:`dvsa_gym.env.validate_action` returns)."""
         sim = self.sim
         column = self._column()
-        if sim._noise_due or column + 1 + self._lookahead >= self._window_size:
+        if sim._noise_due or column + 2 >= self._frontier:
             reward, terminated, truncated = self.step(motor_action, level_request)
             self.observation(rngs, out)
             truth[...] = self.truth()

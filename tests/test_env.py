@@ -253,6 +253,31 @@ def test_rows_reset_at_different_times_equal_single_envs_across_window_refills()
             assert reward[i] == r[0]
 
 
+@pytest.mark.parametrize("chunk", [1, 37, 64])
+def test_windows_sampled_a_chunk_ahead_equal_windows_sampled_whole(monkeypatch, chunk):
+    """The scenario windows are sampled up to a frontier FILL_CHUNK columns ahead; with short
+    random episodes (autoresets on most steps) and 2,500 steps (two window restarts) every
+    observation, reward and episode end equals that of windows sampled whole at once."""
+    import dvsa_gym.task as task_module
+
+    def run(fill_chunk: int) -> list[np.ndarray]:
+        monkeypatch.setattr(task_module, "FILL_CHUNK", fill_chunk)
+        env = gym.make_vec(
+            "DVSA-Torque-v0", num_envs=16, vectorization_mode="vector_entry_point",
+            random_duration=0.02,
+        )
+        env.action_space.seed(4)
+        out = [env.reset(seed=7)[0]]
+        for _ in range(2500):
+            obs, reward, terminated, truncated, info = env.step(env.action_space.sample())
+            out += [obs, reward, terminated | truncated, info["torque_ref"]]
+        return out
+
+    whole = run(task_module.WINDOW_STEPS)
+    for expected, found in zip(whole, run(chunk), strict=True):
+        np.testing.assert_array_equal(found, expected)
+
+
 def test_a_tuple_of_scenarios_gives_each_row_its_own_and_equals_single_tasks():
     names = ("step-0", "step-3-contact", "paper-application")
     batch = Task(TaskConfig(scenario=names), len(names))

@@ -369,11 +369,13 @@ class ScenarioBatch:
         window_start: np.ndarray,
         control_period: float,
         windows: tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray],
+        stop_column: int | None = None,
     ) -> None:
         """:meth:`schedules_rows` of ``rows`` on the control grid, written straight into the
-        window columns ``first_column`` ... of ``windows`` = (d_m, d_l, requested_level,
-        contact), each (W, N), whose column c of row i is step ``window_start[i] + c``
-        (:func:`dvsa_gym.kernels.fill_schedules`, one compiled pass, the same numbers)."""
+        window columns ``first_column`` ... ``stop_column`` - 1 (default: to the end) of
+        ``windows`` = (d_m, d_l, requested_level, contact), each (W, N), whose column c of row
+        i is step ``window_start[i] + c`` (:func:`dvsa_gym.kernels.fill_schedules`, one
+        compiled pass, the same numbers)."""
         from dvsa_gym import kernels
 
         names = ("start", "end", "amplitude", "omega", "phase")
@@ -388,6 +390,7 @@ class ScenarioBatch:
             sides[0],
             sides[1],
             windows,
+            windows[0].shape[0] if stop_column is None else int(stop_column),
         )
 
     def reference_into(
@@ -397,11 +400,12 @@ class ScenarioBatch:
         window_start: np.ndarray,
         control_period: float,
         window: np.ndarray,
+        stop_column: int | None = None,
     ) -> None:
         """:meth:`reference_rows` of ``rows`` on the control grid, written straight into the
-        window columns ``first_column`` ... of ``window`` (W, N), whose column c of row i is
-        step ``window_start[i] + c`` (:func:`dvsa_gym.kernels.fill_reference`, one compiled
-        pass, the same numbers)."""
+        window columns ``first_column`` ... ``stop_column`` - 1 (default: to the end) of
+        ``window`` (W, N), whose column c of row i is step ``window_start[i] + c``
+        (:func:`dvsa_gym.kernels.fill_reference`, one compiled pass, the same numbers)."""
         from dvsa_gym import kernels
 
         kernels.fill_reference(
@@ -412,6 +416,7 @@ class ScenarioBatch:
             self._piece_start,
             self._coefficients,
             window,
+            window.shape[0] if stop_column is None else int(stop_column),
         )
 
     def schedules_rows(
