@@ -58,6 +58,7 @@ DEFAULTS: dict[str, Any] = {
     "residual_penalty": 0.02,
     "switch_gate": False,
     "residual_highpass": 0.0,
+    "preview": True,
     "decision_period": 1e-4,
     "eval_freq": 500_000,
     "validation_episodes": 16,
@@ -196,6 +197,12 @@ def parse_args(argv: list[str] | None = None) -> dict[str, Any]:
         metavar="TAU_H",
         help="time constant [s] of the high-pass on the residual, Eq. (RL4); 0 = off "
         f"(default {DEFAULTS['residual_highpass']})",
+    )
+    add(
+        "--preview",
+        action=argparse.BooleanOptionalAction,
+        help="show the agent the reference preview (entries 1-4 of Eq. RL2); --no-preview "
+        "sets them to 0 (default " + ("on" if DEFAULTS["preview"] else "off") + ")",
     )
     add(
         "--decision-period",

@@ -6,6 +6,7 @@ Usage::
     python benchmarks/env_speed.py            # full run (3 repeats, medians), Markdown table
     python benchmarks/env_speed.py --quick    # fewer steps, 1 repeat (smoke test)
     python benchmarks/env_speed.py --json out.json
+    python benchmarks/env_speed.py --only long   # only the long runs at N = 4096
 
 Cases (ratio = ours / counterpart, or counterpart / ours for times, so > 1 is faster):
 
@@ -218,42 +219,57 @@ def torch_thread_times(threads: int) -> dict[str, float]:
     return {"inference_16": inference, "update_1024": update}
 
 
-def measure(quick: bool) -> dict[str, object]:
-    """One repeat of every case."""
+GROUPS = ("single", "vector", "long", "reset", "residual", "ppo", "torch")
+"""The case groups of ``--only`` (default: all): ``long`` is the two long runs and the noise
+floor; ``single`` also measures the Pendulum-v1 rate that ``residual`` compares with."""
+
+
+def measure(quick: bool, groups: tuple[str, ...] = GROUPS) -> dict[str, object]:
+    """One repeat of every case of ``groups``."""
     single_steps = 5_000 if quick else 60_000
     vector_steps = 200_000 if quick else 4_000_000
     out: dict[str, object] = {}
-    pendulum = single_env_rate("Pendulum-v1", single_steps)
-    dvsa = single_env_rate("DVSA-Torque-v0", single_steps)
-    out["single"] = {"reference": pendulum, "ours": dvsa}
-    out["vector"] = {}
-    for n in VECTOR_SIZES:
-        iterations = max(20, vector_steps // n)
-        cartpole = vector_env_rate("CartPole-v1", n, iterations)
-        ours = vector_env_rate("DVSA-Torque-v0", n, iterations)
-        out["vector"][n] = {"reference": cartpole, "ours": ours}
-    long = {"random_duration": 0.05} if quick else {}
-    iterations = 1_100 if quick else 20_500
-    cartpole = vector_env_rate("CartPole-v1", LONG_N, iterations)
-    ours = vector_env_rate("DVSA-Torque-v0", LONG_N, iterations, **long)
-    out["vector_long"] = {"reference": cartpole, "ours": ours, "iterations": iterations}
-    ideal = vector_env_rate("DVSA-Torque-v0", LONG_N, iterations, nonidealities="ideal", **long)
-    out["vector_long_ideal"] = {"reference": cartpole, "ours": ideal}
-    out["noise"] = {"reference": cartpole, "ours": noise_rate(LONG_N)}
-    cartpole_reset = reset_seconds("CartPole-v1", 1024)
-    out["reset"] = {
-        preset: {"reference": cartpole_reset, "ours": reset_seconds("DVSA-Torque-v0", 1024,
-                                                                    nonidealities=preset)}
-        for preset in PRESETS
-    }  # fmt: skip
-    residual = single_env_rate("DVSA-TorqueResidual-v0", single_steps // 3)
-    out["residual"] = {"reference": pendulum, "ours": residual}
-    rollouts = 1 if quick else 2
-    out["ppo"] = {"reference": ppo_rate(pendulum_vec_env, rollouts)}
-    out["ppo"]["ours"] = ppo_rate(residual_vec_env, rollouts)
-    out["ppo_earlier"] = {"reference": out["ppo"]["reference"]}
-    out["ppo_earlier"]["ours"] = ppo_rate(earlier_recipe_vec_env, rollouts)
-    out["torch_threads"] = {"reference": torch_thread_times(2), "ours": torch_thread_times(1)}
+    if "single" in groups or "residual" in groups:
+        pendulum = single_env_rate("Pendulum-v1", single_steps)
+    if "single" in groups:
+        dvsa = single_env_rate("DVSA-Torque-v0", single_steps)
+        out["single"] = {"reference": pendulum, "ours": dvsa}
+    if "vector" in groups:
+        out["vector"] = {}
+        for n in VECTOR_SIZES:
+            iterations = max(20, vector_steps // n)
+            cartpole = vector_env_rate("CartPole-v1", n, iterations)
+            ours = vector_env_rate("DVSA-Torque-v0", n, iterations)
+            out["vector"][n] = {"reference": cartpole, "ours": ours}
+    if "long" in groups:
+        long = {"random_duration": 0.05} if quick else {}
+        iterations = 1_100 if quick else 20_500
+        cartpole = vector_env_rate("CartPole-v1", LONG_N, iterations)
+        ours = vector_env_rate("DVSA-Torque-v0", LONG_N, iterations, **long)
+        out["vector_long"] = {"reference": cartpole, "ours": ours, "iterations": iterations}
+        ideal = vector_env_rate(
+            "DVSA-Torque-v0", LONG_N, iterations, nonidealities="ideal", **long
+        )
+        out["vector_long_ideal"] = {"reference": cartpole, "ours": ideal}
+        out["noise"] = {"reference": cartpole, "ours": noise_rate(LONG_N)}
+    if "reset" in groups:
+        cartpole_reset = reset_seconds("CartPole-v1", 1024)
+        out["reset"] = {
+            preset: {"reference": cartpole_reset, "ours": reset_seconds("DVSA-Torque-v0", 1024,
+                                                                        nonidealities=preset)}
+            for preset in PRESETS
+        }  # fmt: skip
+    if "residual" in groups:
+        residual = single_env_rate("DVSA-TorqueResidual-v0", single_steps // 3)
+        out["residual"] = {"reference": pendulum, "ours": residual}
+    if "ppo" in groups:
+        rollouts = 1 if quick else 2
+        out["ppo"] = {"reference": ppo_rate(pendulum_vec_env, rollouts)}
+        out["ppo"]["ours"] = ppo_rate(residual_vec_env, rollouts)
+        out["ppo_earlier"] = {"reference": out["ppo"]["reference"]}
+        out["ppo_earlier"]["ours"] = ppo_rate(earlier_recipe_vec_env, rollouts)
+    if "torch" in groups:
+        out["torch_threads"] = {"reference": torch_thread_times(2), "ours": torch_thread_times(1)}
     return out
 
 
@@ -291,31 +307,38 @@ def summarize(runs: list[dict]) -> list[dict[str, object]]:
              "ratio": statistics.median(ratios)}
         )  # fmt: skip
 
-    add("single (gym.make, default wrappers) vs Pendulum-v1", 1, "steps/s", ("single",))
-    for n in VECTOR_SIZES:
+    measured = runs[0]
+    if "single" in measured:
+        add("single (gym.make, default wrappers) vs Pendulum-v1", 1, "steps/s", ("single",))
+    for n in VECTOR_SIZES if "vector" in measured else ():
         add("native vector vs CartPoleVectorEnv", n, "steps/s", ("vector", n))
-    iterations = runs[0]["vector_long"]["iterations"]
-    add(
-        f"native vector, {iterations:,} steps (refills + autoresets) vs CartPoleVectorEnv",
-        LONG_N, "steps/s", ("vector_long",),
-    )  # fmt: skip
-    add(
-        f"native vector, {iterations:,} steps, nonidealities='ideal' vs CartPoleVectorEnv",
-        LONG_N, "steps/s", ("vector_long_ideal",),
-    )  # fmt: skip
-    add("sensor noise alone (3 normals/row/step, per-row PCG64) vs CartPoleVectorEnv", LONG_N,
-        "steps/s", ("noise",))  # fmt: skip
-    for preset in PRESETS:
+    if "vector_long" in measured:
+        iterations = measured["vector_long"]["iterations"]
+        add(
+            f"native vector, {iterations:,} steps (refills + autoresets) vs CartPoleVectorEnv",
+            LONG_N, "steps/s", ("vector_long",),
+        )  # fmt: skip
+        add(
+            f"native vector, {iterations:,} steps, nonidealities='ideal' vs CartPoleVectorEnv",
+            LONG_N, "steps/s", ("vector_long_ideal",),
+        )  # fmt: skip
+        add("sensor noise alone (3 normals/row/step, per-row PCG64) vs CartPoleVectorEnv",
+            LONG_N, "steps/s", ("noise",))  # fmt: skip
+    for preset in PRESETS if "reset" in measured else ():
         add(f"reset, nonidealities={preset!r} vs CartPoleVectorEnv reset", 1024, "s",
             ("reset", preset), faster_is_less=True)  # fmt: skip
-    add("residual env (gym.make) vs Pendulum-v1", 1, "steps/s", ("residual",))
-    add("PPO, train.py defaults, vs SB3 PPO on Pendulum-v1 (DummyVecEnv)", 64, "decisions/s",
-        ("ppo",), ("decisions_per_s",), ("decisions_per_s",))  # fmt: skip
-    add("PPO, the earlier recipe's task (drc-i, random, training), vs the same", 64,
-        "decisions/s", ("ppo_earlier",), ("decisions_per_s",), ("decisions_per_s",))  # fmt: skip
+    if "residual" in measured:
+        add("residual env (gym.make) vs Pendulum-v1", 1, "steps/s", ("residual",))
+    if "ppo" in measured:
+        add("PPO, train.py defaults, vs SB3 PPO on Pendulum-v1 (DummyVecEnv)", 64,
+            "decisions/s", ("ppo",), ("decisions_per_s",), ("decisions_per_s",))  # fmt: skip
+        add("PPO, the earlier recipe's task (drc-i, random, training), vs the same", 64,
+            "decisions/s", ("ppo_earlier",), ("decisions_per_s",),
+            ("decisions_per_s",))  # fmt: skip
     for name, label in (("inference_16", "MLP call, 16 rows"), ("update_1024", "Adam step, 1024")):
-        add(f"torch, 1 thread vs 2: {label}", 1, "s", ("torch_threads",), (name,), (name,),
-            faster_is_less=True)  # fmt: skip
+        if "torch_threads" in measured:
+            add(f"torch, 1 thread vs 2: {label}", 1, "s", ("torch_threads",), (name,), (name,),
+                faster_is_less=True)  # fmt: skip
     return rows
 
 
@@ -324,9 +347,13 @@ def main() -> None:
     parser.add_argument("--quick", action="store_true", help="fewer steps, 1 repeat (smoke test)")
     parser.add_argument("--repeat", type=int, help="repeats, medians reported (default 3)")
     parser.add_argument("--json", metavar="PATH", help="also write the results as JSON")
+    parser.add_argument(
+        "--only", nargs="+", choices=GROUPS, default=list(GROUPS), metavar="GROUP",
+        help=f"measure only these case groups, of {list(GROUPS)} (default: all)",
+    )  # fmt: skip
     args = parser.parse_args()
     repeats = args.repeat or (1 if args.quick else 3)
-    runs = [measure(args.quick) for _ in range(repeats)]
+    runs = [measure(args.quick, tuple(args.only)) for _ in range(repeats)]
     rows = summarize(runs)
     ppo = {
         side: {k: median_of(runs, *keys, k) for k in runs[0]["ppo"]["ours"]}
@@ -335,7 +362,7 @@ def main() -> None:
             ("earlier", ("ppo_earlier", "ours")),
             ("reference", ("ppo", "reference")),
         )
-    }
+    } if "ppo" in runs[0] else {}  # fmt: skip
     results: dict[str, object] = {
         "machine": f"{platform.processor() or platform.machine()}, {os.cpu_count()} cores",
         "load_average": os.getloadavg(),
@@ -360,7 +387,7 @@ def main() -> None:
         ("ours", "residual PPO (train.py defaults)"),
         ("earlier", "residual PPO (the earlier recipe's task)"),
         ("reference", "Pendulum-v1 PPO"),
-    ):
+    ) if ppo else ():  # fmt: skip
         s = ppo[side]
         print(
             f"\n{name}: {s['decisions_per_s']:,.0f} decisions/s; wall time: env "

@@ -2,6 +2,7 @@
 
 import json
 import zipfile
+from pathlib import Path
 
 import gymnasium as gym
 import numpy as np
@@ -113,11 +114,11 @@ def test_control_metrics_and_reward_follow_the_true_torque_of_every_control_peri
         assert metrics["max_abs_error"] == peak[i]
 
 
-@pytest.mark.parametrize("lowpass", [False, True])
-def test_features_are_eq_rl2_entry_by_entry(lowpass):
+@pytest.mark.parametrize(("lowpass", "preview"), [(False, True), (True, True), (False, False)])
+def test_features_are_eq_rl2_entry_by_entry(lowpass, preview):
     """Eq. (RL2) written out with NumPy column by column (docs/residual.md), against
     ``features`` on random observations with levels 0-3, entries beyond +/-10 and the base
-    controller's phases."""
+    controller's phases; with the preview off its four entries are 0."""
     from agents import make_controller
     from agents.classical.controller import SWITCH, UNLOAD
     from agents.residual import features
@@ -137,7 +138,7 @@ def test_features_are_eq_rl2_entry_by_entry(lowpass):
     u_base = rng.uniform(-1, 1, n) * params.motor_torque_limit
     previous = rng.uniform(-1, 1, n)
     m = rng.normal(size=n) if lowpass else None
-    out = features(obs, u_base, previous, params, L, base, m)
+    out = features(obs, u_base, previous, params, L, base, m, preview=preview)
 
     ref, torque = obs[:, L.torque_ref], obs[:, L.torque]
     level = obs[:, L.stiffness_level].astype(int)
@@ -145,7 +146,7 @@ def test_features_are_eq_rl2_entry_by_entry(lowpass):
     u = u_base / params.motor_torque_limit
     columns = [
         ref / 5.0,
-        *(obs[:, L.preview] - ref[:, None]).T,
+        *((obs[:, L.preview] - ref[:, None]) * preview).T,
         ref - torque,
         torque / 5.0,
         np.asarray(params.level_stiffness)[level] * obs[:, L.deflection_rate] / 1000.0,
@@ -225,6 +226,33 @@ def test_interrupted_training_leaves_a_checkpoint_that_resume_continues(tmp_path
     assert config["status"] == "finished" and config["num_timesteps"] >= 256
     (out / "config.json").write_text("{not json")
     assert train.main([*args, "--resume", str(out / "checkpoint.zip")]) == 2  # says which file
+
+
+def test_model_files_from_before_the_preview_option_are_preview_on_and_off_is_its_own_task():
+    """``preview`` was added after model files were written: a record leaves it out at True
+    (what those files had), so they still match; a preview-off task differs in the record and
+    in the observation names of the signature."""
+    from agents.residual.modelfile import task_record
+
+    on, off = task_record(ResidualConfig()), task_record(ResidualConfig(preview=False))
+    assert "preview" not in on["residual"] and off["residual"]["preview"] is False
+    assert on["signature"]["observation"] == list(FEATURE_NAMES)
+    assert off["signature"]["observation"] != on["signature"]["observation"]
+    shipped = Path(__file__).resolve().parents[1] / "models" / "residual"
+    assert load_policy(shipped).config.preview is True  # written before the option
+    with pytest.raises(ValueError, match="preview"):
+        ResidualConfig(preview="no")
+
+
+def test_a_preview_off_run_trains_reloads_with_its_preview_off_and_resumes(tmp_path):
+    out = tmp_path / "model"
+    args = [*TINY, "--no-preview", "--out", str(out), "--logdir", str(tmp_path / "runs")]
+    assert train.main(args) == 0
+    assert load_policy(out).config.preview is False
+    more = [*args, "--timesteps", "384", "--resume", str(out / "checkpoint.zip")]
+    assert train.main(more) == 0
+    on = [*TINY, "--preview", "--out", str(out), "--resume", str(out / "checkpoint.zip")]
+    assert train.main(on) == 2  # refused: the preview-on task is another task
 
 
 def test_resuming_a_run_from_before_validation_suite_keeps_the_suite_it_selected_on(tmp_path):

@@ -29,6 +29,12 @@ CONFIG_FILE = "config.json"
 MODEL_FILE = "model.zip"
 
 
+FIELDS_ADDED_LATER: dict[str, Any] = {"preview": True}
+"""Fields of :class:`ResidualConfig` added after model files were written, with the value that
+such files had in effect: a task record leaves a field out at that value
+(:func:`agents.residual.modelfile.task_record`), so those files still load and resume."""
+
+
 @dataclass(frozen=True)
 class ResidualConfig:
     """Everything that defines the residual task; saved next to a trained model.
@@ -41,6 +47,10 @@ class ResidualConfig:
             of Eq. (RL1) stays at its value from before the switch (the flexure is being
             reconfigured and the beam must stay undeflected); off by default.
         residual_highpass: tau_h [s] of Eq. (RL4), the high-pass on the residual; 0 = off.
+        preview: whether the agent sees the reference preview (entries 1-4 of Eq. RL2, the
+            reference 1-20 ms ahead minus now); False sets those entries to 0, so the residual
+            reacts to a reference change only once it has happened (the base controller still
+            gets the preview it uses). On by default.
         decision_period: seconds between agent decisions, a multiple of the control period.
         scenario, nonidealities, control_period, random_duration: the task (TaskConfig).
     """
@@ -50,6 +60,7 @@ class ResidualConfig:
     residual_penalty: float = 0.0
     switch_gate: bool = False
     residual_highpass: float = 0.0
+    preview: bool = True
     decision_period: float = 1e-4
     scenario: str = "random"
     nonidealities: str = "training"
@@ -61,6 +72,8 @@ class ResidualConfig:
             raise ValueError(f"base must be one of {list(BASES)}, got {self.base!r}")
         if not isinstance(self.switch_gate, bool):
             raise ValueError(f"switch_gate must be True or False, got {self.switch_gate!r}")
+        if not isinstance(self.preview, bool):
+            raise ValueError(f"preview must be True or False, got {self.preview!r}")
         if not (math.isfinite(self.residual_penalty) and self.residual_penalty >= 0.0):
             raise ValueError(f"residual_penalty must be >= 0, got {self.residual_penalty!r}")
         tau_h = self.residual_highpass

@@ -186,6 +186,7 @@ class ResidualEngine:
             self.base,
             self.applied.observed_lowpass,
             self._level_stiffness,
+            self.config.preview,
         )
 
     def step(

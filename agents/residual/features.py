@@ -49,9 +49,18 @@ LOWPASS_FEATURE = "residual low-pass m of Eq. (RL4)"
 """The 26th entry, present only with the high-pass on (``residual_highpass`` > 0)."""
 
 
+PREVIEW_OFF = " (off: 0)"
+"""Appended to the names of the preview entries when ``preview`` is off."""
+
+
 def feature_names(config: ResidualConfig) -> tuple[str, ...]:
     """The agent's observation entries for ``config`` (Eq. RL2)."""
-    return (*FEATURE_NAMES, LOWPASS_FEATURE) if config.residual_highpass > 0 else FEATURE_NAMES
+    names = FEATURE_NAMES
+    if not config.preview:
+        names = tuple(
+            name + PREVIEW_OFF if 1 <= k <= NUM_PREVIEW else name for k, name in enumerate(names)
+        )
+    return (*names, LOWPASS_FEATURE) if config.residual_highpass > 0 else names
 
 
 def features(
@@ -63,10 +72,12 @@ def features(
     base: Any = None,
     lowpass: np.ndarray | None = None,
     level_stiffness: np.ndarray | None = None,
+    preview: bool = True,
 ) -> np.ndarray:
     """Eq. (RL2): the agent's scaled observation (N, 25) from the env observation (N, 13) and
     the base controller's own state (its prefiltered torque target and supervisor phase); with
-    ``lowpass`` (the high-pass on), m of Eq. (RL4) is a 26th entry. ``level_stiffness``, if
+    ``lowpass`` (the high-pass on), m of Eq. (RL4) is a 26th entry; with ``preview`` False
+    the preview entries 1-4 are 0 (``ResidualConfig.preview``). ``level_stiffness``, if
     given, is ``np.asarray(params.level_stiffness)`` computed once by the caller (it is
     rebuilt from ``params`` on every call otherwise). One compiled pass,
     :func:`fill_features`."""
@@ -88,6 +99,7 @@ def features(
         base.last_target if has_base else _NO_FLOATS,
         base.phase if has_base else _NO_PHASES,
         _NO_FLOATS if lowpass is None else lowpass,
+        bool(preview),
     )
     return out
 
@@ -141,13 +153,15 @@ def fill_features(
     last_target,
     phase,
     lowpass,
+    preview,
 ):
     """Eq. (RL2) for every row into ``out`` (N, 25 or 26) float32, zero on entry: the entries
     of :data:`FEATURE_NAMES` in their order (the stiffness K^ of the measured level, clipped to
     [0, L - 1], scales the deflection rate; the level one-hot and the per-level base command
     use level min(level, 3)); with ``has_base`` entries 18-20 from the base controller's
     ``last_target`` tau_d and ``phase``; m of Eq. (RL4) from ``lowpass`` as entry 25 when
-    ``out`` has 26 columns; then every entry clipped to [-10, 10]."""
+    ``out`` has 26 columns; the preview entries 1-4 only with ``preview`` (else they stay 0);
+    then every entry clipped to [-10, 10]."""
     ref_col, preview_col, torque_col, rate_col = columns[0], columns[1], columns[2], columns[3]
     motor_col, load_col, level_col, requested_col = columns[4], columns[5], columns[6], columns[7]
     progress_col = columns[8]
@@ -158,8 +172,9 @@ def fill_features(
         torque = obs[i, torque_col]
         level = min(max(int(np.rint(obs[i, level_col])), 0), top)
         out[i, 0] = ref / 5.0
-        for k in range(NUM_PREVIEW):
-            out[i, 1 + k] = obs[i, preview_col + k] - ref
+        if preview:
+            for k in range(NUM_PREVIEW):
+                out[i, 1 + k] = obs[i, preview_col + k] - ref
         out[i, 5] = ref - torque
         out[i, 6] = torque / 5.0
         out[i, 7] = level_stiffness[level] * obs[i, rate_col] / 1000.0

@@ -35,7 +35,12 @@ import zlib
 from pathlib import Path
 from typing import Any
 
-from agents.residual.config import ResidualConfig, describe_differences, differences
+from agents.residual.config import (
+    FIELDS_ADDED_LATER,
+    ResidualConfig,
+    describe_differences,
+    differences,
+)
 from dvsa_gym.files import atomic_write
 
 FORMAT = 2
@@ -59,8 +64,15 @@ POLICIES = {"PPO": "ActorCriticPolicy", "SAC": "SACPolicy"}
 
 
 def task_record(config: ResidualConfig) -> dict[str, Any]:
-    """The task a model is trained for, as JSON: ``residual`` (the config) and ``signature``."""
-    data = {"residual": dataclasses.asdict(config), "signature": config.env_signature()}
+    """The task a model is trained for, as JSON: ``residual`` (the config, without the fields
+    of :data:`~agents.residual.config.FIELDS_ADDED_LATER` at their earlier value) and
+    ``signature``."""
+    residual = {
+        key: value
+        for key, value in dataclasses.asdict(config).items()
+        if not (key in FIELDS_ADDED_LATER and value == FIELDS_ADDED_LATER[key])
+    }
+    data = {"residual": residual, "signature": config.env_signature()}
     return json.loads(json.dumps(data))
 
 

@@ -88,6 +88,7 @@ class ResidualPolicy:
                 self.layout,
                 self.base,
                 self._applied.observed_lowpass,
+                preview=self.config.preview,
             )
             act = self._actors[bool(deterministic)](agent_obs)
             self._action = np.where(decide, act, self._action)

@@ -26,6 +26,7 @@ def residual_config(options: dict[str, Any]):
         residual_penalty=float(options["residual_penalty"]),
         switch_gate=options["switch_gate"],
         residual_highpass=float(options["residual_highpass"]),
+        preview=options["preview"],
         decision_period=float(options["decision_period"]),
         random_duration=float(options["random_duration"]),
         scenario=options.get("scenario", "random"),
@@ -97,6 +98,7 @@ TASK_OPTIONS = (
     "residual_penalty",
     "switch_gate",
     "residual_highpass",
+    "preview",
     "decision_period",
     "random_duration",
     "scenario",
@@ -125,7 +127,7 @@ def _resume_plan(options: dict[str, Any], out: Path) -> dict[str, Any]:
 
     Raises :class:`Refused` naming the file and the field."""
     from agents.residual import CONFIG_FILE, MODEL_FILE, load_config
-    from agents.residual.config import describe_differences, differences
+    from agents.residual.config import FIELDS_ADDED_LATER, describe_differences, differences
     from agents.residual.modelfile import read_record, task_record
 
     checkpoint = Path(options["resume"])
@@ -166,6 +168,7 @@ def _resume_plan(options: dict[str, Any], out: Path) -> dict[str, Any]:
         )
     options["algo"] = algo
     overrides, refused = [], []
+    trained = {**FIELDS_ADDED_LATER, **trained}
     for key in TASK_OPTIONS:
         if key not in given:
             options[key] = trained[key]
