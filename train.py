@@ -58,7 +58,7 @@ DEFAULTS: dict[str, Any] = {
     "residual_penalty": 0.02,
     "switch_gate": False,
     "residual_highpass": 0.0,
-    "preview": True,
+    "preview": False,
     "decision_period": 1e-4,
     "eval_freq": 500_000,
     "validation_episodes": 16,

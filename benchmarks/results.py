@@ -410,7 +410,8 @@ B_m, B_l (8 draws per level), 4 noise seeds per nominal case; mean / worst per f
 {residual_section(bench_records, base)}
 
 `residual` is `models/residual`: base `arc`, `python train.py`'s defaults (the envelope,
-docs/envelope.md), seed 2 of five, chosen by `validation-envelope`. `pure-rl` is the earlier
+docs/envelope.md), the seed of five that `validation-envelope` chose (its run: "Learning
+curves" below). `pure-rl` is the earlier
 release's `python train.py --base none --out models/pure-rl` (`random` scenarios, the `training`
 preset, 4M decisions): no base controller.
 

@@ -883,8 +883,8 @@ def step_observe_episodes(
 ):
     """:func:`step_episodes` at window column ``column``, then :func:`observe_episodes` into
     ``obs`` and :func:`episode_truth` into ``truth`` at ``column + 1``: one compiled call for
-    the single env's step (the caller makes sure that no window or noise refill falls between
-    them). Returns how many rows used up their noise block."""
+    the single env's step (the caller refills used-up noise blocks first and makes sure that
+    no window refill falls between them). Returns how many rows used up their noise block."""
     step_episodes(
         motor_action,
         level_request,

@@ -418,12 +418,15 @@ class Task:
     ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """:meth:`step`, then :meth:`observation` into ``out`` and :meth:`truth` into ``truth``
         (6, N): the same numbers, in one compiled call
-        (:func:`dvsa_gym.kernels.step_observe_episodes`) unless a window or noise refill is due
-        in between (then the three calls). ``motor_action`` (N,) float64 and ``level_request``
+        (:func:`dvsa_gym.kernels.step_observe_episodes`) unless the scenario windows' frontier
+        is reached in between (then the three calls). The sensor noise this reading needs is
+        drawn before the physics: the physics draws nothing, so every row's Generator gives the
+        same numbers in the same order. ``motor_action`` (N,) float64 and ``level_request``
         (N,) intp must be C-contiguous (what :func:`dvsa_gym.env.validate_action` returns)."""
         sim = self.sim
         column = self._column()
-        if sim._noise_due or column + 2 >= self._frontier:
+        sim._refill_noise(rngs)
+        if column + 2 >= self._frontier:
             reward, terminated, truncated = self.step(motor_action, level_request)
             self.observation(rngs, out)
             truth[...] = self.truth()

@@ -238,8 +238,9 @@ def test_model_files_from_before_the_preview_option_are_preview_on_and_off_is_it
     assert "preview" not in on["residual"] and off["residual"]["preview"] is False
     assert on["signature"]["observation"] == list(FEATURE_NAMES)
     assert off["signature"]["observation"] != on["signature"]["observation"]
-    shipped = Path(__file__).resolve().parents[1] / "models" / "residual"
-    assert load_policy(shipped).config.preview is True  # written before the option
+    earlier = Path(__file__).resolve().parents[1] / "models" / "pure-rl"  # from before it
+    assert "preview" not in json.loads((earlier / "config.json").read_text())["residual"]
+    assert load_policy(earlier).config.preview is True
     with pytest.raises(ValueError, match="preview"):
         ResidualConfig(preview="no")
 
