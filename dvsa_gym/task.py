@@ -258,12 +258,14 @@ class Task:
         self._frontier = 0
         self._chunk = max(int(FILL_CHUNK), 2)  # a step reads its column and the next
         self._window_start = np.zeros(num_envs, dtype=np.int64)
-        self._window = np.zeros((self._window_size, num_envs))
+        # np.full, not np.zeros: written now, so the pages are mapped here and not by the first
+        # pass of the frontier through the window (page faults inside the steps)
+        self._window = np.full((self._window_size, num_envs), 0.0)
         shape = (WINDOW_STEPS, num_envs)
-        self._window_motor_disturbance = np.zeros(shape)
-        self._window_load_disturbance = np.zeros(shape)
-        self._window_level = np.zeros(shape, dtype=np.intp)
-        self._window_contact = np.zeros(shape, dtype=bool)
+        self._window_motor_disturbance = np.full(shape, 0.0)
+        self._window_load_disturbance = np.full(shape, 0.0)
+        self._window_level = np.full(shape, 0, dtype=np.intp)
+        self._window_contact = np.full(shape, False)
         self._windows = (
             self._window,
             self._window_motor_disturbance,
