@@ -54,6 +54,10 @@ FILL_CHUNK = 64
 frontier that moves ``FILL_CHUNK`` columns on when the next step would reach it, so a row reset
 mid-window samples at most ``FILL_CHUNK`` + preview columns instead of the rest of the window
 (``benchmarks/env_speed.py``, the long run). The values are the same for any chunk."""
+FILL_ELEMENTS = 65_536
+"""A batch of N rows samples max(``FILL_CHUNK``, ``FILL_ELEMENTS`` / N) columns at a time (at
+most the window): small batches take whole windows, as each chunk costs a few compiled calls
+(about 0.3 µs per step of a single env at 64 columns)."""
 CONTROL_PERIOD_RANGE = (1e-5, 1e-2)
 """Allowed control period T [s]: 100 kHz to 100 Hz (docs/env.md). The env's memory grows with
 the preview horizon / T, and below 1e-5 s the float64 time grid loses its resolution."""
@@ -256,7 +260,8 @@ class Task:
         self._preview_columns = int(self._preview_offsets[-1])
         self._window_size = WINDOW_STEPS + self._preview_columns
         self._frontier = 0
-        self._chunk = max(int(FILL_CHUNK), 2)  # a step reads its column and the next
+        # a step reads its column and the next, so at least 2
+        self._chunk = max(2, min(WINDOW_STEPS, max(FILL_CHUNK, FILL_ELEMENTS // num_envs)))
         self._window_start = np.zeros(num_envs, dtype=np.int64)
         # np.full, not np.zeros: written now, so the pages are mapped here and not by the first
         # pass of the frontier through the window (page faults inside the steps)
@@ -427,7 +432,8 @@ class Task:
         (N,) intp must be C-contiguous (what :func:`dvsa_gym.env.validate_action` returns)."""
         sim = self.sim
         column = self._column()
-        sim._refill_noise(rngs)
+        if sim._noise_due:
+            sim._refill_noise(rngs)
         if column + 2 >= self._frontier:
             reward, terminated, truncated = self.step(motor_action, level_request)
             self.observation(rngs, out)

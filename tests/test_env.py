@@ -262,6 +262,7 @@ def test_windows_sampled_a_chunk_ahead_equal_windows_sampled_whole(monkeypatch, 
 
     def run(fill_chunk: int) -> list[np.ndarray]:
         monkeypatch.setattr(task_module, "FILL_CHUNK", fill_chunk)
+        monkeypatch.setattr(task_module, "FILL_ELEMENTS", 0)  # the chunk, whatever N
         env = gym.make_vec(
             "DVSA-Torque-v0", num_envs=16, vectorization_mode="vector_entry_point",
             random_duration=0.02,
