@@ -260,7 +260,7 @@ class Task:
         self._preview_columns = int(self._preview_offsets[-1])
         self._window_size = WINDOW_STEPS + self._preview_columns
         self._frontier = 0
-        # a step reads its column and the next, so at least 2
+        # columns per chunk, at most the window; a step reads its column and the next, so >= 2
         self._chunk = max(2, min(WINDOW_STEPS, max(FILL_CHUNK, FILL_ELEMENTS // num_envs)))
         self._window_start = np.zeros(num_envs, dtype=np.int64)
         # np.full, not np.zeros: written now, so the pages are mapped here and not by the first
@@ -320,11 +320,11 @@ class Task:
         self._has_contact_events = batch.has_contact_events
         if rows.size == n:  # every row starts at step 0: restart the window grid
             self._window_start[:] = 0
-            self._frontier = min(self._chunk, WINDOW_STEPS)
+            self._frontier = self._chunk
             self._fill_window(rows, 0)
         else:  # the new episodes start at the current column of the shared grid
             if self._frontier == 0:  # no row has started yet
-                self._frontier = min(self._chunk, WINDOW_STEPS)
+                self._frontier = self._chunk
             self._window_start[rows] = -column
             self._fill_window(rows, column)
         self.requested_level[rows] = initial_level[rows]
@@ -333,38 +333,36 @@ class Task:
         """The window column of the current step, the same for every row."""
         return int(self.step_count[0] - self._window_start[0])
 
-    def _fill_window(self, rows: np.ndarray, first_column: int) -> None:
+    def _fill_window(
+        self, rows: np.ndarray, first_column: int, first_reference: int | None = None
+    ) -> None:
         """Sample the scenario of ``rows`` on the control grid into the window columns
         ``first_column`` up to the frontier (column c of row i is its step
-        ``window_start[i] + c``): reference (with the preview beyond the frontier),
-        disturbances, stiffness request and contact, so that each step is a look-up."""
+        ``window_start[i] + c``): disturbances, stiffness request and contact, and the
+        reference from ``first_reference`` (default ``first_column``) up to the preview beyond
+        the frontier, so that each step is a look-up."""
         if rows.size == 0:
             return
-        stop = self._frontier
-        dt = self.config.control_period
-        start = self._window_start
+        first_reference = first_column if first_reference is None else first_reference
+        stop, start, dt = self._frontier, self._window_start, self.config.control_period
         # each written into its window in one compiled pass
         self.batch.reference_into(
-            rows, first_column, start, dt, self._window, stop + self._preview_columns
+            rows, first_reference, start, dt, self._window, stop + self._preview_columns
         )
         self.batch.schedules_into(rows, first_column, start, dt, self._windows[1:], stop)
 
     def _advance_frontier(self) -> None:
         """Called when the next step would read at or past the frontier: sample the next
-        ``FILL_CHUNK`` columns of every row, or, at the end of the window, start a new one at
-        the current step of every row."""
+        chunk of columns of every row (the reference already holds the preview beyond the old
+        frontier), or, at the end of the window, start a new one at the current step of every
+        row."""
         frontier = self._frontier
-        if frontier < WINDOW_STEPS:  # the reference holds the preview beyond the frontier
-            self._frontier = stop = min(frontier + self._chunk, WINDOW_STEPS)
-            rows, start, preview = self._rows, self._window_start, self._preview_columns
-            dt = self.config.control_period
-            self.batch.reference_into(
-                rows, frontier + preview, start, dt, self._window, stop + preview
-            )
-            self.batch.schedules_into(rows, frontier, start, dt, self._windows[1:], stop)
+        if frontier < WINDOW_STEPS:
+            self._frontier = min(frontier + self._chunk, WINDOW_STEPS)
+            self._fill_window(self._rows, frontier, frontier + self._preview_columns)
             return
         self._window_start[:] = self.step_count
-        self._frontier = min(self._chunk, WINDOW_STEPS)
+        self._frontier = self._chunk
         self._fill_window(self._rows, 0)
 
     def torque_reference(self) -> np.ndarray:

@@ -267,6 +267,7 @@ def test_windows_sampled_a_chunk_ahead_equal_windows_sampled_whole(monkeypatch, 
             "DVSA-Torque-v0", num_envs=16, vectorization_mode="vector_entry_point",
             random_duration=0.02,
         )
+        assert env.unwrapped.task._chunk == max(2, fill_chunk)  # the patch took effect
         env.action_space.seed(4)
         out = [env.reset(seed=7)[0]]
         for _ in range(2500):
