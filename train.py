@@ -55,7 +55,9 @@ DEFAULTS: dict[str, Any] = {
     "logdir": "runs",
     "out": "models/residual",
     "residual_scale": 0.2,
+    "level_scales": [],
     "residual_penalty": 0.02,
+    "overshoot_penalty": 0.0,
     "switch_gate": False,
     "residual_highpass": 0.0,
     "preview": False,
@@ -180,10 +182,25 @@ def parse_args(argv: list[str] | None = None) -> dict[str, Any]:
         help=f"residual bound s, fraction of tau_max (default {DEFAULTS['residual_scale']})",
     )
     add(
+        "--level-scales",
+        type=POSITIVE_FLOAT,
+        nargs="+",
+        metavar="S",
+        help="residual bound s per stiffness level (one value per level, 0 < s <= 1), chosen by "
+        "the measured level; replaces --residual-scale (default: --residual-scale at every level)",
+    )
+    add(
         "--residual-penalty",
         type=NON_NEGATIVE_FLOAT,
         help="weight c_a of the residual penalty -c_a a^2 in the reward "
         f"(default {DEFAULTS['residual_penalty']})",
+    )
+    add(
+        "--overshoot-penalty",
+        type=NON_NEGATIVE_FLOAT,
+        help="weight c_o of the overshoot cost -c_o o of Eq. (RL6) in the reward: the torque past "
+        "a held reference, relative to the reference's last move; 0 = off "
+        f"(default {DEFAULTS['overshoot_penalty']})",
     )
     add(
         "--switch-gate",

@@ -169,6 +169,92 @@ def test_features_are_eq_rl2_entry_by_entry(lowpass, preview):
     assert (np.abs(out) == 10.0).any()  # the clip was exercised
 
 
+def overshoot_reference(torque: np.ndarray, torque_ref: np.ndarray) -> np.ndarray:
+    """Eq. (RL6) written out for one row, period by period (docs/residual.md)."""
+    out, held, moving, sign, height = np.zeros(len(torque)), torque_ref[0], False, 0.0, 0.0
+    for k in range(len(torque)):
+        if k > 0 and torque_ref[k] != torque_ref[k - 1]:
+            if not moving:
+                held = torque_ref[k - 1]
+            moving = True
+        elif moving:
+            moving = False
+            sign, height = np.sign(torque_ref[k] - held), abs(torque_ref[k] - held)
+            held = torque_ref[k]
+        if not moving and height >= 0.05:
+            out[k] = min(max(sign * (torque[k] - torque_ref[k]), 0.0) / height, 1.0)
+    return out
+
+
+def test_overshoot_cost_prices_torque_past_a_held_reference_relative_to_its_last_move():
+    """Eq. (RL6): a step up to 1 Nm that overshoots to 1.2 Nm costs 0.2 once the reference is
+    held; torque short of it costs nothing; a ramp down from 1 to 0.5 Nm prices torque below
+    0.5 Nm relative to 0.5 Nm; a 0.01 Nm move is below h_min and turns the cost off."""
+    from agents.residual.engine import overshoot_cost
+
+    ref = np.array([0, 0, 1, 1, 1, 1, 0.75, 0.5, 0.5, 0.5, 0.51, 0.51])
+    tau = np.array([0, 0, 0, 0.5, 1.2, 0.9, 1.0, 0.5, 0.4, 0.6, 0.5, 0.0])
+    tracker = [np.full(1, np.nan), np.zeros(1), np.zeros(1, bool), np.zeros(1), np.zeros(1)]
+    cost = np.zeros(len(ref))
+    for k in range(len(ref)):
+        out = np.zeros(1)
+        overshoot_cost(tau[k : k + 1], ref[k : k + 1], np.zeros(1, bool), *tracker, out)
+        cost[k] = out[0]
+    expected = [0, 0, 0, 0, 0.2, 0, 0, 0, 0.2, 0, 0, 0]
+    np.testing.assert_allclose(cost, expected, atol=1e-15)
+    np.testing.assert_allclose(overshoot_reference(tau, ref), expected, atol=1e-15)
+
+
+def test_overshoot_penalty_subtracts_c_o_times_eq_rl6_from_every_control_period():
+    """The same episodes with c_o = 0 and c_o = 3, one control period per decision: every
+    reward differs by 3 o, with o Eq. (RL6) written out on the true torque and reference of
+    the episode so far; an autoreset row starts its move tracker afresh."""
+    from agents.residual.engine import REFERENCE_ROW, TORQUE_ROW
+
+    n, seeds = 3, [5, 6, 7]
+    common = {"base": "arc", "random_duration": 0.05, "scenario": "random-envelope"}
+    plain = ResidualEngine(ResidualConfig(**common), n, seeds=seeds)
+    priced = ResidualEngine(ResidualConfig(**common, overshoot_penalty=3.0), n, seeds=seeds)
+    plain.reset(), priced.reset()
+    episodes = [[[], [], []] for _ in range(n)]  # per row: torque, reference, reward gap
+    finished = [[] for _ in range(n)]
+    actions = np.random.default_rng(1).uniform(-1, 1, (1200, n))
+    for action in actions:
+        _, r0, *_ = plain.step(action)
+        _, r3, terminated, truncated, _ = priced.step(action)
+        for i in range(n):
+            episodes[i][0].append(priced._truth[TORQUE_ROW, i])
+            episodes[i][1].append(priced._truth[REFERENCE_ROW, i])
+            episodes[i][2].append(r0[i] - r3[i])
+            if terminated[i] or truncated[i]:
+                finished[i].append(episodes[i])
+                episodes[i] = [[], [], []]
+    assert all(len(f) >= 2 for f in finished)
+    active = 0
+    for torque, ref, gap in (e for f in finished for e in f):
+        expected = 3.0 * overshoot_reference(np.array(torque), np.array(ref))
+        np.testing.assert_allclose(gap, expected, rtol=1e-12, atol=1e-12)
+        active += np.count_nonzero(expected)
+    assert active > 100
+
+
+@pytest.mark.parametrize(("scenario", "scale"), [("step-1", 0.2), ("step-2", 0.1)])
+def test_level_scales_bound_the_residual_by_the_measured_level(scenario, scale):
+    """Eq. (RL1) with ``level_scales`` (0.2, 0.2, 0.1, 0.1): at level 1 the episode is the one of
+    a uniform s = 0.2, at level 2 that of s = 0.1, reward for reward."""
+    common = {"base": "arc", "scenario": scenario, "nonidealities": "ideal"}
+    per_level = ResidualEngine(ResidualConfig(**common, level_scales=(0.2, 0.2, 0.1, 0.1)), 2)
+    uniform = ResidualEngine(ResidualConfig(**common, residual_scale=scale), 2)
+    other = ResidualEngine(ResidualConfig(**common, residual_scale=0.3 - scale), 2)
+    per_level.reset(), uniform.reset(), other.reset()
+    differs = False
+    for action in np.random.default_rng(2).uniform(-1, 1, (300, 2)):
+        reward = uniform.step(action)[1]
+        np.testing.assert_array_equal(per_level.step(action)[1], reward)
+        differs |= not np.array_equal(other.step(action)[1], reward)
+    assert differs  # the other level's scale gives another episode
+
+
 def test_bad_residual_config_names_the_field():
     with pytest.raises(ValueError, match="base"):
         ResidualConfig(base="lqr")
@@ -178,6 +264,13 @@ def test_bad_residual_config_names_the_field():
         ResidualConfig(residual_highpass=5e-5)
     with pytest.raises(ValueError, match="switch_gate"):
         ResidualConfig(switch_gate="no")
+    with pytest.raises(ValueError, match="overshoot_penalty"):
+        ResidualConfig(overshoot_penalty=-1.0)
+    for scales in ((0.2, 0.1), (0.2, 0.2, 0.1, 0.0), "fast"):
+        with pytest.raises(ValueError, match="level_scales"):
+            ResidualConfig(level_scales=scales)
+    with pytest.raises(ValueError, match="level_scales"):
+        ResidualConfig(base="none", level_scales=(0.2, 0.2, 0.1, 0.1))
 
 
 def test_vec_env_episode_end_carries_terminal_observation():
@@ -243,6 +336,20 @@ def test_model_files_from_before_the_preview_option_are_preview_on_and_off_is_it
     assert load_policy(earlier).config.preview is True
     with pytest.raises(ValueError, match="preview"):
         ResidualConfig(preview="no")
+
+
+def test_overshoot_penalty_is_a_reward_term_that_earlier_model_files_had_at_zero():
+    """``overshoot_penalty`` changes the reward only: the signature (what a model's inputs and
+    outputs mean) is the same at any c_o, a record leaves the field out at 0, and a model file
+    from before the field loads with c_o = 0."""
+    from agents.residual.modelfile import task_record
+
+    off, on = task_record(ResidualConfig()), task_record(ResidualConfig(overshoot_penalty=2.0))
+    assert "overshoot_penalty" not in off["residual"]
+    assert on["residual"]["overshoot_penalty"] == 2.0
+    assert on["signature"] == off["signature"]
+    earlier = Path(__file__).resolve().parents[1] / "models" / "pure-rl"
+    assert load_policy(earlier).config.overshoot_penalty == 0.0
 
 
 def test_a_preview_off_run_trains_reloads_with_its_preview_off_and_resumes(tmp_path):

@@ -9,11 +9,16 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
+import numpy as np
+
 from agents.classical import CONTROLLER_NAMES
 from agents.residual.features import feature_names
 from dvsa_gym.files import atomic_write_text
+from dvsa_gym.params import DVSAParams
 from dvsa_gym.task import TaskConfig
 
+NUM_LEVELS = DVSAParams().num_levels
+"""Stiffness levels of the actuator: ``level_scales`` holds one value per level."""
 BASES = (*CONTROLLER_NAMES, "none")
 """Base controllers a residual can sit on; ``none`` is pure RL on the same task."""
 YARDSTICK_FOR_PURE_RL = "drc-i"
@@ -29,7 +34,7 @@ CONFIG_FILE = "config.json"
 MODEL_FILE = "model.zip"
 
 
-FIELDS_ADDED_LATER: dict[str, Any] = {"preview": True}
+FIELDS_ADDED_LATER: dict[str, Any] = {"preview": True, "overshoot_penalty": 0.0, "level_scales": []}
 """Fields of :class:`ResidualConfig` added after model files were written, with the value that
 such files had in effect: a task record leaves a field out at that value
 (:func:`agents.residual.modelfile.task_record`), so those files still load and resume."""
@@ -42,7 +47,12 @@ class ResidualConfig:
     Attributes:
         base: base controller name (``drc-i``, ``drc``, ``gs``, ``pid``) or ``none``.
         residual_scale: s of Eq. (RL1), fraction of the motor torque limit; ``none`` uses 1.
+        level_scales: s of Eq. (RL1) per stiffness level (one value per level, each in (0, 1]),
+            chosen by the measured level; () = ``residual_scale`` at every level, the default.
         residual_penalty: c_a of Eq. (RL3), the weight of -c_a a^2 in the agent's reward.
+        overshoot_penalty: c_o of Eq. (RL3), the weight of the overshoot cost o of Eq. (RL6) in
+            the agent's reward (the true torque past a held reference, in the direction of the
+            reference's last move, relative to that move's size); 0 = off, the default.
         switch_gate: while the base supervisor is in its SWITCH phase, the applied residual
             of Eq. (RL1) stays at its value from before the switch (the flexure is being
             reconfigured and the beam must stay undeflected); off by default.
@@ -57,7 +67,9 @@ class ResidualConfig:
 
     base: str = "drc-i"
     residual_scale: float = 0.2
+    level_scales: tuple[float, ...] = ()
     residual_penalty: float = 0.0
+    overshoot_penalty: float = 0.0
     switch_gate: bool = False
     residual_highpass: float = 0.0
     preview: bool = True
@@ -76,6 +88,8 @@ class ResidualConfig:
             raise ValueError(f"preview must be True or False, got {self.preview!r}")
         if not (math.isfinite(self.residual_penalty) and self.residual_penalty >= 0.0):
             raise ValueError(f"residual_penalty must be >= 0, got {self.residual_penalty!r}")
+        if not (math.isfinite(self.overshoot_penalty) and self.overshoot_penalty >= 0.0):
+            raise ValueError(f"overshoot_penalty must be >= 0, got {self.overshoot_penalty!r}")
         tau_h = self.residual_highpass
         if not (math.isfinite(tau_h) and (tau_h == 0.0 or tau_h >= self.control_period)):
             raise ValueError(
@@ -84,6 +98,20 @@ class ResidualConfig:
             )
         if not (0.0 < self.residual_scale <= 1.0):
             raise ValueError(f"residual_scale must be in (0, 1], got {self.residual_scale!r}")
+        try:
+            scales = tuple(float(s) for s in self.level_scales)
+        except (TypeError, ValueError):
+            raise ValueError(
+                f"level_scales must be a list of numbers, got {self.level_scales!r}"
+            ) from None
+        object.__setattr__(self, "level_scales", scales)
+        if scales and (len(scales) != NUM_LEVELS or not all(0.0 < s <= 1.0 for s in scales)):
+            raise ValueError(
+                f"level_scales must be empty or hold {NUM_LEVELS} values in (0, 1], one per "
+                f"stiffness level, got {list(scales)!r}"
+            )
+        if scales and self.base == "none":
+            raise ValueError("level_scales needs a base controller (pure RL uses s = 1)")
         k = self.decision_period / self.control_period
         if not (k >= 1 and math.isclose(k, round(k), rel_tol=1e-9)):
             raise ValueError(
@@ -98,8 +126,16 @@ class ResidualConfig:
 
     @property
     def scale(self) -> float:
-        """Effective s of Eq. (RL1)."""
+        """Effective s of Eq. (RL1) (at every level; see :meth:`scales`)."""
         return 1.0 if self.base == "none" else self.residual_scale
+
+    def scales(self, level: np.ndarray) -> np.ndarray | float:
+        """s of Eq. (RL1) for rows at the measured stiffness ``level`` (N,): ``level_scales``
+        of the level (rounded, clipped to the levels), or :attr:`scale` for every row."""
+        if not self.level_scales:
+            return self.scale
+        index = np.clip(np.rint(level), 0, NUM_LEVELS - 1).astype(np.intp)
+        return np.asarray(self.level_scales)[index]
 
     def task_config(self) -> TaskConfig:
         return TaskConfig(
@@ -114,6 +150,7 @@ class ResidualConfig:
         return {
             "base": self.base,
             "residual_scale": self.residual_scale,
+            **({"level_scales": list(self.level_scales)} if self.level_scales else {}),
             "switch_gate": self.switch_gate,
             "residual_highpass": self.residual_highpass,
             "decision_period": self.decision_period,

@@ -81,10 +81,48 @@ def accumulate_period(
             ended[i] = term[i] or trunc[i]
 
 
+OVERSHOOT_SMALLEST_MOVE = 0.05
+"""h_min [Nm] of Eq. (RL6): a held reference after a move smaller than this carries no overshoot
+cost (the smallest step of the envelope, docs/envelope.md)."""
+
+
+@njit(cache=True, error_model="numpy")
+def overshoot_cost(torque, torque_ref, ended, previous_ref, held_ref, moving, sign, height, out):
+    """Eq. (RL6) for every row into ``out`` (N,), and the move tracker it reads, updated in
+    place: ``previous_ref`` r_{k-1} (NaN after a reset), ``held_ref`` the reference held before
+    the current or last move, ``moving`` whether r changed in the last period, and the last
+    finished move's ``sign`` d and ``height`` h. While the reference is held after a move of
+    h >= :data:`OVERSHOOT_SMALLEST_MOVE`, o = min(max(0, d (tau - r)) / h, 1); else 0. Rows that
+    ``ended`` earlier in the decision get 0 and keep their tracker."""
+    for i in range(out.shape[0]):
+        out[i] = 0.0
+        if ended[i]:
+            continue
+        r = torque_ref[i]
+        if not math.isfinite(previous_ref[i]):
+            held_ref[i] = r
+            moving[i] = False
+        elif r != previous_ref[i]:
+            if not moving[i]:
+                held_ref[i] = previous_ref[i]
+            moving[i] = True
+        elif moving[i]:
+            moving[i] = False
+            change = r - held_ref[i]
+            sign[i] = 1.0 if change > 0.0 else -1.0
+            height[i] = abs(change)
+            held_ref[i] = r
+        previous_ref[i] = r
+        if not moving[i] and height[i] >= OVERSHOOT_SMALLEST_MOVE:
+            past = sign[i] * (torque[i] - r)
+            out[i] = min(past / height[i], 1.0) if past > 0.0 else 0.0
+
+
 @njit(cache=True, error_model="numpy")
 def finish_decision(total, substeps, residual_penalty, action, episode_return, ended, out):
     """Eq. (RL3) for every row into ``out`` (N,): the mean of the ``substeps`` control
-    periods' rewards minus c_a a^2, also added to ``episode_return``; True if a row ended."""
+    periods' rewards (each already less c_o o of Eq. RL6) minus c_a a^2, also added to
+    ``episode_return``; True if a row ended."""
     any_ended = False
     for i in range(out.shape[0]):
         out[i] = total[i] / substeps - residual_penalty * (action[i] * action[i])
@@ -135,6 +173,19 @@ class ResidualEngine:
         self._level_stiffness = np.asarray(self.params.level_stiffness, dtype=np.float64)
         self._truth = np.empty((len(TRUTH_KEYS), num_envs))
         """The task's physical truth after the latest control period (``Task.truth`` rows)."""
+        self._moves = self._fresh_moves(num_envs)
+        """The reference-move tracker of Eq. (RL6) (:func:`overshoot_cost`), per row."""
+        self._overshoot = np.zeros(num_envs)
+
+    @staticmethod
+    def _fresh_moves(n: int) -> dict[str, np.ndarray]:
+        return {
+            "previous_ref": np.full(n, np.nan),
+            "held_ref": np.zeros(n),
+            "moving": np.zeros(n, dtype=np.bool_),
+            "sign": np.zeros(n),
+            "height": np.zeros(n),
+        }
 
     @staticmethod
     def _zero_stats(n: int) -> dict[str, np.ndarray]:
@@ -164,6 +215,7 @@ class ResidualEngine:
         self.previous_action[:] = 0.0
         self.applied.reset_rows()
         self._episode_stats = self._zero_stats(self.num_envs)
+        self._moves = self._fresh_moves(self.num_envs)
         self.obs = self.task.observation(self._rngs)
         self._plan_base()
         return self.agent_observation()
@@ -217,12 +269,28 @@ class ResidualEngine:
         truth = self._truth
         task, sim = self.task, self.task.sim
         for _ in range(cfg.substeps):
+            if cfg.level_scales:
+                tau_s = cfg.scales(self.obs[:, self.layout.stiffness_level]) * p.motor_torque_limit
             u = self.base_command + tau_s * self.applied(action, self.base)  # Eq. (RL1)
             obs = np.empty((n, self.layout.size))
             # step, observation and truth (true torque, reference) in one compiled call
             reward, term, trunc = task.step_observe(
                 u / p.motor_torque_limit, self.base_level, self._rngs, obs, truth
             )
+            if cfg.overshoot_penalty > 0.0:
+                moves = self._moves
+                overshoot_cost(
+                    truth[TORQUE_ROW],
+                    truth[REFERENCE_ROW],
+                    ended,
+                    moves["previous_ref"],
+                    moves["held_ref"],
+                    moves["moving"],
+                    moves["sign"],
+                    moves["height"],
+                    self._overshoot,
+                )
+                reward = reward - cfg.overshoot_penalty * self._overshoot  # Eq. (RL3)
             accumulate_period(
                 reward,
                 term,
@@ -272,6 +340,8 @@ class ResidualEngine:
         self.applied.reset_rows(mask)
         for value in self._episode_stats.values():
             value[mask] = 0
+        for key, value in self._fresh_moves(int(np.count_nonzero(mask))).items():
+            self._moves[key][mask] = value
         fresh = self.task.observation(self._rngs)
         self.obs = np.where(mask[:, None], fresh, self.obs)
         self._plan_base()

@@ -63,6 +63,11 @@ MAX_LAYERS = 8
 POLICIES = {"PPO": "ActorCriticPolicy", "SAC": "SACPolicy"}
 
 
+def json_value(value: Any) -> Any:
+    """``value`` as JSON gives it back (a tuple as a list)."""
+    return json.loads(json.dumps(value))
+
+
 def task_record(config: ResidualConfig) -> dict[str, Any]:
     """The task a model is trained for, as JSON: ``residual`` (the config, without the fields
     of :data:`~agents.residual.config.FIELDS_ADDED_LATER` at their earlier value) and
@@ -70,7 +75,7 @@ def task_record(config: ResidualConfig) -> dict[str, Any]:
     residual = {
         key: value
         for key, value in dataclasses.asdict(config).items()
-        if not (key in FIELDS_ADDED_LATER and value == FIELDS_ADDED_LATER[key])
+        if not (key in FIELDS_ADDED_LATER and json_value(value) == FIELDS_ADDED_LATER[key])
     }
     data = {"residual": residual, "signature": config.env_signature()}
     return json.loads(json.dumps(data))

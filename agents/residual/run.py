@@ -23,7 +23,9 @@ def residual_config(options: dict[str, Any]):
     return ResidualConfig(
         base=options["base"],
         residual_scale=float(options["residual_scale"]),
+        level_scales=tuple(options.get("level_scales", ())),
         residual_penalty=float(options["residual_penalty"]),
+        overshoot_penalty=float(options.get("overshoot_penalty", 0.0)),
         switch_gate=options["switch_gate"],
         residual_highpass=float(options["residual_highpass"]),
         preview=options["preview"],
@@ -95,7 +97,9 @@ def build_model(options: dict[str, Any], env, tensorboard_log: str):
 TASK_OPTIONS = (
     "base",
     "residual_scale",
+    "level_scales",
     "residual_penalty",
+    "overshoot_penalty",
     "switch_gate",
     "residual_highpass",
     "preview",
