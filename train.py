@@ -60,6 +60,7 @@ DEFAULTS: dict[str, Any] = {
     "overshoot_penalty": 0.0,
     "switch_gate": False,
     "residual_highpass": 0.0,
+    "overshoot_guard": None,
     "preview": False,
     "decision_period": 1e-4,
     "eval_freq": 500_000,
@@ -214,6 +215,14 @@ def parse_args(argv: list[str] | None = None) -> dict[str, Any]:
         metavar="TAU_H",
         help="time constant [s] of the high-pass on the residual, Eq. (RL4); 0 = off "
         f"(default {DEFAULTS['residual_highpass']})",
+    )
+    add(
+        "--overshoot-guard",
+        type=NON_NEGATIVE_FLOAT,
+        metavar="G",
+        help="overshoot guard, Eq. (RL7): while the reference is held after a move, a residual "
+        "that pushes the measured torque on is 0 once the torque is within G times the move of "
+        "the reference (0 <= G <= 1; default off)",
     )
     add(
         "--preview",

@@ -25,21 +25,24 @@ MODEL = Path(__file__).resolve().parents[1] / "models" / "residual"
 SUITE = "validation-envelope"
 
 
-def overshoot_excesses(episodes: list[dict], base: list[dict]) -> list[float]:
-    """Every step segment's overshoot minus the base's on the same case and seed [pp]."""
+def overshoot_excesses(episodes: list[dict], base: list[dict]) -> list[tuple[float, str]]:
+    """Every step segment's overshoot minus the base's on the same case and seed [pp], with
+    where it is (``case seed k: mine vs theirs``)."""
     base_by = {(e["case"], e["seed"]): e["step_overshoot_pct"] for e in base}
     out = []
     for e in episodes:
         theirs_all = base_by[(e["case"], e["seed"])]
-        for mine, theirs in zip(e["step_overshoot_pct"], theirs_all, strict=True):
+        for k, (mine, theirs) in enumerate(zip(e["step_overshoot_pct"], theirs_all, strict=True)):
             if mine is not None and theirs is not None:
-                out.append(mine - theirs)
+                where = f"{e['case']} seed {e['seed']} step {k}: {mine:.2f} % vs {theirs:.2f} %"
+                out.append((mine - theirs, where))
     return out
 
 
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     parser.add_argument("models", nargs="*", default=[str(MODEL)], help="model folders")
+    parser.add_argument("--worst", type=int, default=5, help="segments listed per model")
     args = parser.parse_args()
     policies = {folder: load_policy(folder) for folder in args.models}
     bases = {p.config.base if p.config.base != "none" else "arc" for p in policies.values()}
@@ -56,7 +59,8 @@ def main() -> None:
     for folder in args.models:
         ratios = {f: family_iae(scored[folder], f) / family_iae(scored[base], f) for f in families}
         mean = family_iae(scored[folder], None) / family_iae(scored[base], None)
-        excess = overshoot_excesses(scored[folder], scored[base])
+        located = sorted(overshoot_excesses(scored[folder], scored[base]), reverse=True)
+        excess = [x for x, _ in located]
         over = sum(x > OVERSHOOT_MARGIN_PCT for x in excess)
         print(f"\n{folder}")
         print("  " + ", ".join(f"{f} {r:.3f}" for f, r in ratios.items()))
@@ -65,6 +69,8 @@ def main() -> None:
             f"worst {max(excess):+.2f} pp, {over} of {len(excess)} segments > "
             f"{OVERSHOOT_MARGIN_PCT} pp"
         )
+        for x, where in located[: args.worst]:
+            print(f"    {x:+6.2f} pp  {where}")
 
 
 if __name__ == "__main__":

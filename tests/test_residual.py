@@ -171,11 +171,12 @@ def test_features_are_eq_rl2_entry_by_entry(lowpass, preview):
 
 def overshoot_reference(torque: np.ndarray, torque_ref: np.ndarray) -> np.ndarray:
     """Eq. (RL6) written out for one row, period by period (docs/residual.md)."""
-    out, held, moving, sign, height = np.zeros(len(torque)), torque_ref[0], False, 0.0, 0.0
+    out, held, moving, sign, height = np.zeros(len(torque)), 0.0, False, 0.0, 0.0
+    previous = np.concatenate(([0.0], torque_ref[:-1]))  # an episode starts unloaded
     for k in range(len(torque)):
-        if k > 0 and torque_ref[k] != torque_ref[k - 1]:
+        if torque_ref[k] != previous[k]:
             if not moving:
-                held = torque_ref[k - 1]
+                held = previous[k]
             moving = True
         elif moving:
             moving = False
@@ -190,11 +191,11 @@ def test_overshoot_cost_prices_torque_past_a_held_reference_relative_to_its_last
     """Eq. (RL6): a step up to 1 Nm that overshoots to 1.2 Nm costs 0.2 once the reference is
     held; torque short of it costs nothing; a ramp down from 1 to 0.5 Nm prices torque below
     0.5 Nm relative to 0.5 Nm; a 0.01 Nm move is below h_min and turns the cost off."""
-    from agents.residual.engine import overshoot_cost
+    from agents.residual.moves import fresh_moves, overshoot_cost
 
     ref = np.array([0, 0, 1, 1, 1, 1, 0.75, 0.5, 0.5, 0.5, 0.51, 0.51])
     tau = np.array([0, 0, 0, 0.5, 1.2, 0.9, 1.0, 0.5, 0.4, 0.6, 0.5, 0.0])
-    tracker = [np.full(1, np.nan), np.zeros(1), np.zeros(1, bool), np.zeros(1), np.zeros(1)]
+    tracker = list(fresh_moves(1).values())
     cost = np.zeros(len(ref))
     for k in range(len(ref)):
         out = np.zeros(1)
@@ -253,6 +254,46 @@ def test_level_scales_bound_the_residual_by_the_measured_level(scenario, scale):
         np.testing.assert_array_equal(per_level.step(action)[1], reward)
         differs |= not np.array_equal(other.step(action)[1], reward)
     assert differs  # the other level's scale gives another episode
+
+
+def test_overshoot_guard_lets_the_residual_only_pull_back_near_or_past_a_held_reference():
+    """Eq. (RL7) with g = 0.1 on a step up to 1 Nm: a push (a > 0) passes while the measured
+    torque is short of 0.9 Nm, is 0 from there on, and a pull (a < 0) always passes; while the
+    reference moves, and after a move below h_min, nothing is changed."""
+    from agents.residual.moves import fresh_moves, guard_residual
+
+    ref = np.array([0, 1, 1, 1, 1, 1, 1.5, 1.5, 1.52, 1.52])
+    tau = np.array([0, 0, 0.5, 0.95, 1.1, 1.1, 1.2, 1.2, 1.6, 1.6])
+    act = np.array([1, 1, 1, 1, 1, -1, 1, 1, 1, 1.0])
+    moves = fresh_moves(1)
+    applied = np.zeros(len(ref))
+    for k in range(len(ref)):
+        value = act[k : k + 1].copy()
+        guard_residual(value, tau[k : k + 1], ref[k : k + 1], 0.1, *moves.values())
+        applied[k] = value[0]
+    np.testing.assert_array_equal(applied, [1, 1, 1, 0, 0, -1, 1, 1, 1, 1])
+
+
+@pytest.mark.parametrize("level", [1, 2])
+def test_guarded_residual_never_pushes_past_a_held_reference_in_the_engine(level):
+    """In the residual task with the guard (g = 0), on a 1 Nm step with ideal sensors: in
+    every period where the measured torque is at or past the held step, the applied residual
+    does not push on."""
+    config = ResidualConfig(
+        base="arc", scenario=f"step-{level}", nonidealities="ideal", overshoot_guard=0.0
+    )
+    engine = ResidualEngine(config, 1)
+    engine.reset()
+    layout = engine.layout
+    pushes = 0
+    for _ in range(3000):
+        obs = engine.obs.copy()
+        engine.step(np.ones(1))
+        held = obs[0, layout.torque_ref] == 1.0 and engine.applied.moves["height"][0] == 1.0
+        if held and obs[0, layout.torque] >= 1.0:
+            assert engine.applied.value[0] <= 0.0
+        pushes += held and engine.applied.value[0] > 0.0
+    assert pushes > 0  # short of the reference the push passes
 
 
 def test_bad_residual_config_names_the_field():

@@ -34,7 +34,11 @@ CONFIG_FILE = "config.json"
 MODEL_FILE = "model.zip"
 
 
-FIELDS_ADDED_LATER: dict[str, Any] = {"preview": True, "overshoot_penalty": 0.0, "level_scales": []}
+FIELDS_ADDED_LATER: dict[str, Any] = {"preview": True,
+    "overshoot_penalty": 0.0,
+    "level_scales": [],
+    "overshoot_guard": None,
+}
 """Fields of :class:`ResidualConfig` added after model files were written, with the value that
 such files had in effect: a task record leaves a field out at that value
 (:func:`agents.residual.modelfile.task_record`), so those files still load and resume."""
@@ -57,6 +61,9 @@ class ResidualConfig:
             of Eq. (RL1) stays at its value from before the switch (the flexure is being
             reconfigured and the beam must stay undeflected); off by default.
         residual_highpass: tau_h [s] of Eq. (RL4), the high-pass on the residual; 0 = off.
+        overshoot_guard: g of Eq. (RL7), a fraction of the reference's last move (>= 0): while
+            the observed reference is held after a move and the measured torque is within g h
+            of it or past it, a residual that pushes on is 0; None = off, the default.
         preview: whether the agent sees the reference preview (entries 1-4 of Eq. RL2, the
             reference 1-20 ms ahead minus now); False sets those entries to 0, so the residual
             reacts to a reference change only once it has happened (the base controller still
@@ -72,6 +79,7 @@ class ResidualConfig:
     overshoot_penalty: float = 0.0
     switch_gate: bool = False
     residual_highpass: float = 0.0
+    overshoot_guard: float | None = None
     preview: bool = True
     decision_period: float = 1e-4
     scenario: str = "random"
@@ -96,6 +104,11 @@ class ResidualConfig:
                 f"residual_highpass must be 0 (off) or >= control_period "
                 f"({self.control_period!r} s), got {tau_h!r}"
             )
+        guard = self.overshoot_guard
+        if guard is not None and not (
+            isinstance(guard, (int, float)) and math.isfinite(guard) and 0.0 <= guard <= 1.0
+        ):
+            raise ValueError(f"overshoot_guard must be None (off) or in [0, 1], got {guard!r}")
         if not (0.0 < self.residual_scale <= 1.0):
             raise ValueError(f"residual_scale must be in (0, 1], got {self.residual_scale!r}")
         try:
@@ -153,6 +166,7 @@ class ResidualConfig:
             **({"level_scales": list(self.level_scales)} if self.level_scales else {}),
             "switch_gate": self.switch_gate,
             "residual_highpass": self.residual_highpass,
+            **({} if self.overshoot_guard is None else {"overshoot_guard": self.overshoot_guard}),
             "decision_period": self.decision_period,
             "control_period": self.control_period,
             "observation": feature_names(self),

@@ -17,6 +17,7 @@ from numba import njit
 from agents.classical import make_controller
 from agents.residual.config import ResidualConfig
 from agents.residual.features import features
+from agents.residual.moves import fresh_moves, overshoot_cost
 from agents.residual.shaping import AppliedResidual
 from dvsa_gym.task import TRUTH_KEYS, Task
 
@@ -81,43 +82,6 @@ def accumulate_period(
             ended[i] = term[i] or trunc[i]
 
 
-OVERSHOOT_SMALLEST_MOVE = 0.05
-"""h_min [Nm] of Eq. (RL6): a held reference after a move smaller than this carries no overshoot
-cost (the smallest step of the envelope, docs/envelope.md)."""
-
-
-@njit(cache=True, error_model="numpy")
-def overshoot_cost(torque, torque_ref, ended, previous_ref, held_ref, moving, sign, height, out):
-    """Eq. (RL6) for every row into ``out`` (N,), and the move tracker it reads, updated in
-    place: ``previous_ref`` r_{k-1} (NaN after a reset), ``held_ref`` the reference held before
-    the current or last move, ``moving`` whether r changed in the last period, and the last
-    finished move's ``sign`` d and ``height`` h. While the reference is held after a move of
-    h >= :data:`OVERSHOOT_SMALLEST_MOVE`, o = min(max(0, d (tau - r)) / h, 1); else 0. Rows that
-    ``ended`` earlier in the decision get 0 and keep their tracker."""
-    for i in range(out.shape[0]):
-        out[i] = 0.0
-        if ended[i]:
-            continue
-        r = torque_ref[i]
-        if not math.isfinite(previous_ref[i]):
-            held_ref[i] = r
-            moving[i] = False
-        elif r != previous_ref[i]:
-            if not moving[i]:
-                held_ref[i] = previous_ref[i]
-            moving[i] = True
-        elif moving[i]:
-            moving[i] = False
-            change = r - held_ref[i]
-            sign[i] = 1.0 if change > 0.0 else -1.0
-            height[i] = abs(change)
-            held_ref[i] = r
-        previous_ref[i] = r
-        if not moving[i] and height[i] >= OVERSHOOT_SMALLEST_MOVE:
-            past = sign[i] * (torque[i] - r)
-            out[i] = min(past / height[i], 1.0) if past > 0.0 else 0.0
-
-
 @njit(cache=True, error_model="numpy")
 def finish_decision(total, substeps, residual_penalty, action, episode_return, ended, out):
     """Eq. (RL3) for every row into ``out`` (N,): the mean of the ``substeps`` control
@@ -168,24 +132,14 @@ class ResidualEngine:
         self.base_command = np.zeros(num_envs)
         self.base_level = np.zeros(num_envs, dtype=np.intp)
         self.previous_action = np.zeros(num_envs)
-        self.applied = AppliedResidual(config, num_envs)
+        self.applied = AppliedResidual(config, num_envs, self.layout)
         self._episode_stats = self._zero_stats(num_envs)
         self._level_stiffness = np.asarray(self.params.level_stiffness, dtype=np.float64)
         self._truth = np.empty((len(TRUTH_KEYS), num_envs))
         """The task's physical truth after the latest control period (``Task.truth`` rows)."""
-        self._moves = self._fresh_moves(num_envs)
-        """The reference-move tracker of Eq. (RL6) (:func:`overshoot_cost`), per row."""
+        self._moves = fresh_moves(num_envs)
+        """The move tracker of Eq. (RL6) on the true reference, per row."""
         self._overshoot = np.zeros(num_envs)
-
-    @staticmethod
-    def _fresh_moves(n: int) -> dict[str, np.ndarray]:
-        return {
-            "previous_ref": np.full(n, np.nan),
-            "held_ref": np.zeros(n),
-            "moving": np.zeros(n, dtype=np.bool_),
-            "sign": np.zeros(n),
-            "height": np.zeros(n),
-        }
 
     @staticmethod
     def _zero_stats(n: int) -> dict[str, np.ndarray]:
@@ -215,7 +169,7 @@ class ResidualEngine:
         self.previous_action[:] = 0.0
         self.applied.reset_rows()
         self._episode_stats = self._zero_stats(self.num_envs)
-        self._moves = self._fresh_moves(self.num_envs)
+        self._moves = fresh_moves(self.num_envs)
         self.obs = self.task.observation(self._rngs)
         self._plan_base()
         return self.agent_observation()
@@ -271,7 +225,7 @@ class ResidualEngine:
         for _ in range(cfg.substeps):
             if cfg.level_scales:
                 tau_s = cfg.scales(self.obs[:, self.layout.stiffness_level]) * p.motor_torque_limit
-            u = self.base_command + tau_s * self.applied(action, self.base)  # Eq. (RL1)
+            u = self.base_command + tau_s * self.applied(action, self.base, self.obs)  # Eq. (RL1)
             obs = np.empty((n, self.layout.size))
             # step, observation and truth (true torque, reference) in one compiled call
             reward, term, trunc = task.step_observe(
@@ -280,15 +234,7 @@ class ResidualEngine:
             if cfg.overshoot_penalty > 0.0:
                 moves = self._moves
                 overshoot_cost(
-                    truth[TORQUE_ROW],
-                    truth[REFERENCE_ROW],
-                    ended,
-                    moves["previous_ref"],
-                    moves["held_ref"],
-                    moves["moving"],
-                    moves["sign"],
-                    moves["height"],
-                    self._overshoot,
+                    truth[TORQUE_ROW], truth[REFERENCE_ROW], ended, *moves.values(), self._overshoot
                 )
                 reward = reward - cfg.overshoot_penalty * self._overshoot  # Eq. (RL3)
             accumulate_period(
@@ -340,7 +286,7 @@ class ResidualEngine:
         self.applied.reset_rows(mask)
         for value in self._episode_stats.values():
             value[mask] = 0
-        for key, value in self._fresh_moves(int(np.count_nonzero(mask))).items():
+        for key, value in fresh_moves(int(np.count_nonzero(mask))).items():
             self._moves[key][mask] = value
         fresh = self.task.observation(self._rngs)
         self.obs = np.where(mask[:, None], fresh, self.obs)

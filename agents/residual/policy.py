@@ -52,7 +52,7 @@ class ResidualPolicy:
         self.num_envs = num_envs
         self._count = np.zeros(num_envs, dtype=np.int64)
         self._action = np.zeros(num_envs)
-        self._applied = AppliedResidual(self.config, num_envs)
+        self._applied = AppliedResidual(self.config, num_envs, self.layout)
         if self.base is not None:
             self.base.reset(num_envs)
 
@@ -94,7 +94,7 @@ class ResidualPolicy:
             self._action = np.where(decide, act, self._action)
         self._count += 1
         tau_max = self.params.motor_torque_limit
-        applied = self._applied(self._action, self.base)
+        applied = self._applied(self._action, self.base, obs)
         scale = self.config.scales(obs[:, self.layout.stiffness_level])
         u = u_base + scale * tau_max * applied  # Eq. (RL1)
         motor = np.clip(u / tau_max, -1.0, 1.0).astype(np.float32)[:, None]

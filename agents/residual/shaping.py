@@ -1,5 +1,5 @@
-"""The applied residual a_applied of Eq. (RL1) and its two optional shapers (docs/residual.md):
-the switch gate and the high-pass of Eq. (RL4)."""
+"""The applied residual a_applied of Eq. (RL1) and its optional shapers (docs/residual.md):
+the switch gate, the high-pass of Eq. (RL4) and the overshoot guard of Eq. (RL7)."""
 
 from __future__ import annotations
 
@@ -9,6 +9,8 @@ import numpy as np
 
 from agents.classical.controller import SWITCH
 from agents.residual.config import ResidualConfig
+from agents.residual.moves import fresh_moves, guard_residual
+from dvsa_gym.observation import ObservationLayout
 
 
 class AppliedResidual:
@@ -18,15 +20,25 @@ class AppliedResidual:
       keeps its value from the period before;
     - the high-pass (``residual_highpass`` tau_h > 0), Eq. (RL4): a_applied = a - m, with m the
       first-order low-pass of a, m <- m + (T / tau_h) (a - m), so a steady residual decays to
-      zero instead of fighting the base controller's integral action (m is frozen in SWITCH).
+      zero instead of fighting the base controller's integral action (m is frozen in SWITCH);
+    - the overshoot guard (``overshoot_guard`` g, None = off), Eq. (RL7): while the observed
+      reference is held after a move, a residual that would push the measured torque on past
+      it (within g of the move's height, or beyond) is 0.
     """
 
-    def __init__(self, config: ResidualConfig, num_envs: int) -> None:
+    def __init__(
+        self, config: ResidualConfig, num_envs: int, layout: ObservationLayout | None = None
+    ) -> None:
         self.config = config
         self.value = np.zeros(num_envs)
         """a_applied in the last control period."""
         self.lowpass = np.zeros(num_envs)
         """m of Eq. (RL4)."""
+        if config.overshoot_guard is not None and layout is None:
+            raise ValueError("the overshoot guard needs the observation layout")
+        self._columns = None if layout is None else (layout.torque, layout.torque_ref)
+        self.moves = fresh_moves(num_envs)
+        """The move tracker of Eq. (RL7), on the observed reference."""
 
     @property
     def observed_lowpass(self) -> np.ndarray | None:
@@ -37,12 +49,18 @@ class AppliedResidual:
         if mask is None:
             self.value[:] = 0.0
             self.lowpass[:] = 0.0
+            self.moves = fresh_moves(self.value.shape[0])
         else:
             self.value[mask] = 0.0
             self.lowpass[mask] = 0.0
+            for key, value in fresh_moves(int(np.count_nonzero(mask))).items():
+                self.moves[key][mask] = value
 
-    def __call__(self, action: np.ndarray, base: Any) -> np.ndarray:
-        """a_applied for this control period, given the agent's held ``action`` (N,)."""
+    def __call__(
+        self, action: np.ndarray, base: Any, obs: np.ndarray | None = None
+    ) -> np.ndarray:
+        """a_applied for this control period, given the agent's held ``action`` (N,) and, for
+        the overshoot guard, the env observation ``obs`` (N, size) the base acted on."""
         cfg = self.config
         hold = (
             base.phase == SWITCH
@@ -55,5 +73,15 @@ class AppliedResidual:
             step = cfg.control_period / cfg.residual_highpass
             moved = self.lowpass + step * (action - self.lowpass)
             self.lowpass = np.where(hold, self.lowpass, moved)
+        if cfg.overshoot_guard is not None:
+            torque, torque_ref = self._columns
+            shaped = np.array(shaped, dtype=np.float64)
+            guard_residual(
+                shaped,
+                np.ascontiguousarray(obs[:, torque], dtype=np.float64),
+                np.ascontiguousarray(obs[:, torque_ref], dtype=np.float64),
+                float(cfg.overshoot_guard),
+                *self.moves.values(),
+            )  # Eq. (RL7)
         self.value = np.where(hold, self.value, shaped)
         return self.value
