@@ -56,6 +56,7 @@ DEFAULTS: dict[str, Any] = {
     "out": "models/residual",
     "residual_scale": 0.2,
     "level_scales": [],
+    "hold_scale": None,
     "residual_penalty": 0.02,
     "overshoot_penalty": 0.0,
     "switch_gate": False,
@@ -189,6 +190,13 @@ def parse_args(argv: list[str] | None = None) -> dict[str, Any]:
         metavar="S",
         help="residual bound s per stiffness level (one value per level, 0 < s <= 1), chosen by "
         "the measured level; replaces --residual-scale (default: --residual-scale at every level)",
+    )
+    add(
+        "--hold-scale",
+        type=POSITIVE_FLOAT,
+        metavar="S",
+        help="residual bound s while the reference is held after a move (steps, the end of a "
+        "ramp), 0 < s <= 1; elsewhere --residual-scale or --level-scales (default: off)",
     )
     add(
         "--residual-penalty",

@@ -260,7 +260,7 @@ def test_overshoot_guard_lets_the_residual_only_pull_back_near_or_past_a_held_re
     """Eq. (RL7) with g = 0.1 on a step up to 1 Nm: a push (a > 0) passes while the measured
     torque is short of 0.9 Nm, is 0 from there on, and a pull (a < 0) always passes; while the
     reference moves, and after a move below h_min, nothing is changed."""
-    from agents.residual.moves import fresh_moves, guard_residual
+    from agents.residual.moves import fresh_moves, guard_residual, track_moves
 
     ref = np.array([0, 1, 1, 1, 1, 1, 1.5, 1.5, 1.52, 1.52])
     tau = np.array([0, 0, 0.5, 0.95, 1.1, 1.1, 1.2, 1.2, 1.6, 1.6])
@@ -268,8 +268,10 @@ def test_overshoot_guard_lets_the_residual_only_pull_back_near_or_past_a_held_re
     moves = fresh_moves(1)
     applied = np.zeros(len(ref))
     for k in range(len(ref)):
-        value = act[k : k + 1].copy()
-        guard_residual(value, tau[k : k + 1], ref[k : k + 1], 0.1, *moves.values())
+        value, held = act[k : k + 1].copy(), np.zeros(1, dtype=bool)
+        track_moves(ref[k : k + 1], *moves.values(), held)
+        sign, height = moves["sign"], moves["height"]
+        guard_residual(value, tau[k : k + 1], ref[k : k + 1], 0.1, sign, height, held)
         applied[k] = value[0]
     np.testing.assert_array_equal(applied, [1, 1, 1, 0, 0, -1, 1, 1, 1, 1])
 
@@ -296,6 +298,27 @@ def test_guarded_residual_never_pushes_past_a_held_reference_in_the_engine(level
     assert pushes > 0  # short of the reference the push passes
 
 
+def test_hold_scale_bounds_the_residual_only_while_the_reference_is_held_after_a_move():
+    """Eq. (RL1) with ``hold_scale`` 0.05: with ideal sensors (no delay, no saturation) the
+    motor torque of each period is u_base + s tau_max a, s = 0.2 before the 1 Nm step is held
+    and 0.05 after it."""
+    from agents.residual.engine import TRUTH_KEYS
+
+    config = ResidualConfig(base="arc", scenario="step-1", nonidealities="ideal", hold_scale=0.05)
+    engine = ResidualEngine(config, 1)
+    engine.reset()
+    limit = engine.params.motor_torque_limit
+    scales = []
+    for action in np.random.default_rng(3).uniform(-1, 1, (400, 1)):
+        u_base = engine.base_command.copy()
+        engine.step(action)
+        motor = engine._truth[TRUTH_KEYS.index("motor_torque"), 0]
+        scales.append((motor - u_base[0]) / (limit * action[0]))
+    held = engine.applied.moves["height"][0] == 1.0
+    assert held and min(scales) == pytest.approx(0.05) and max(scales) == pytest.approx(0.2)
+    np.testing.assert_allclose(scales[-300:], 0.05)
+
+
 def test_bad_residual_config_names_the_field():
     with pytest.raises(ValueError, match="base"):
         ResidualConfig(base="lqr")
@@ -312,6 +335,11 @@ def test_bad_residual_config_names_the_field():
             ResidualConfig(level_scales=scales)
     with pytest.raises(ValueError, match="level_scales"):
         ResidualConfig(base="none", level_scales=(0.2, 0.2, 0.1, 0.1))
+    for hold in (0.0, 1.5, float("nan"), "low"):
+        with pytest.raises(ValueError, match="hold_scale"):
+            ResidualConfig(hold_scale=hold)
+    with pytest.raises(ValueError, match="overshoot_guard"):
+        ResidualConfig(overshoot_guard=-0.1)
 
 
 def test_vec_env_episode_end_carries_terminal_observation():

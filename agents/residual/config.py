@@ -38,6 +38,7 @@ FIELDS_ADDED_LATER: dict[str, Any] = {"preview": True,
     "overshoot_penalty": 0.0,
     "level_scales": [],
     "overshoot_guard": None,
+    "hold_scale": None,
 }
 """Fields of :class:`ResidualConfig` added after model files were written, with the value that
 such files had in effect: a task record leaves a field out at that value
@@ -51,6 +52,8 @@ class ResidualConfig:
     Attributes:
         base: base controller name (``drc-i``, ``drc``, ``gs``, ``pid``) or ``none``.
         residual_scale: s of Eq. (RL1), fraction of the motor torque limit; ``none`` uses 1.
+        hold_scale: s of Eq. (RL1) while the observed reference is held after a move (the move
+            tracker of Eq. RL7), in (0, 1]; None = the same s as otherwise, the default.
         level_scales: s of Eq. (RL1) per stiffness level (one value per level, each in (0, 1]),
             chosen by the measured level; () = ``residual_scale`` at every level, the default.
         residual_penalty: c_a of Eq. (RL3), the weight of -c_a a^2 in the agent's reward.
@@ -75,6 +78,7 @@ class ResidualConfig:
     base: str = "drc-i"
     residual_scale: float = 0.2
     level_scales: tuple[float, ...] = ()
+    hold_scale: float | None = None
     residual_penalty: float = 0.0
     overshoot_penalty: float = 0.0
     switch_gate: bool = False
@@ -123,8 +127,14 @@ class ResidualConfig:
                 f"level_scales must be empty or hold {NUM_LEVELS} values in (0, 1], one per "
                 f"stiffness level, got {list(scales)!r}"
             )
-        if scales and self.base == "none":
-            raise ValueError("level_scales needs a base controller (pure RL uses s = 1)")
+        hold = self.hold_scale
+        if hold is not None and not (
+            isinstance(hold, (int, float)) and math.isfinite(hold) and 0.0 < hold <= 1.0
+        ):
+            raise ValueError(f"hold_scale must be None (off) or in (0, 1], got {hold!r}")
+        for name, value in (("level_scales", scales), ("hold_scale", hold)):
+            if value not in ((), None) and self.base == "none":
+                raise ValueError(f"{name} needs a base controller (pure RL uses s = 1)")
         k = self.decision_period / self.control_period
         if not (k >= 1 and math.isclose(k, round(k), rel_tol=1e-9)):
             raise ValueError(
@@ -142,13 +152,25 @@ class ResidualConfig:
         """Effective s of Eq. (RL1) (at every level; see :meth:`scales`)."""
         return 1.0 if self.base == "none" else self.residual_scale
 
-    def scales(self, level: np.ndarray) -> np.ndarray | float:
-        """s of Eq. (RL1) for rows at the measured stiffness ``level`` (N,): ``level_scales``
-        of the level (rounded, clipped to the levels), or :attr:`scale` for every row."""
-        if not self.level_scales:
+    @property
+    def scale_varies(self) -> bool:
+        """Whether s of Eq. (RL1) differs between rows (:meth:`scales`)."""
+        return bool(self.level_scales) or self.hold_scale is not None
+
+    def scales(self, level: np.ndarray, held: np.ndarray | None = None) -> np.ndarray | float:
+        """s of Eq. (RL1) for rows at the measured stiffness ``level`` (N,), ``held`` (N,) the
+        rows whose observed reference is held after a move: ``hold_scale`` there, else
+        ``level_scales`` of the level (rounded, clipped to the levels), else :attr:`scale`."""
+        if not self.scale_varies:
             return self.scale
-        index = np.clip(np.rint(level), 0, NUM_LEVELS - 1).astype(np.intp)
-        return np.asarray(self.level_scales)[index]
+        if self.level_scales:
+            index = np.clip(np.rint(level), 0, NUM_LEVELS - 1).astype(np.intp)
+            out = np.asarray(self.level_scales)[index]
+        else:
+            out = np.full(np.shape(level), self.scale)
+        if self.hold_scale is not None:
+            out = np.where(held, self.hold_scale, out)
+        return out
 
     def task_config(self) -> TaskConfig:
         return TaskConfig(
@@ -164,6 +186,7 @@ class ResidualConfig:
             "base": self.base,
             "residual_scale": self.residual_scale,
             **({"level_scales": list(self.level_scales)} if self.level_scales else {}),
+            **({} if self.hold_scale is None else {"hold_scale": self.hold_scale}),
             "switch_gate": self.switch_gate,
             "residual_highpass": self.residual_highpass,
             **({} if self.overshoot_guard is None else {"overshoot_guard": self.overshoot_guard}),

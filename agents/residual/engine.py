@@ -223,9 +223,11 @@ class ResidualEngine:
         truth = self._truth
         task, sim = self.task, self.task.sim
         for _ in range(cfg.substeps):
-            if cfg.level_scales:
-                tau_s = cfg.scales(self.obs[:, self.layout.stiffness_level]) * p.motor_torque_limit
-            u = self.base_command + tau_s * self.applied(action, self.base, self.obs)  # Eq. (RL1)
+            applied = self.applied(action, self.base, self.obs)
+            if cfg.scale_varies:
+                level = self.obs[:, self.layout.stiffness_level]
+                tau_s = cfg.scales(level, self.applied.held) * p.motor_torque_limit
+            u = self.base_command + tau_s * applied  # Eq. (RL1)
             obs = np.empty((n, self.layout.size))
             # step, observation and truth (true torque, reference) in one compiled call
             reward, term, trunc = task.step_observe(

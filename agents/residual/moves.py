@@ -63,13 +63,20 @@ def overshoot_cost(torque, torque_ref, ended, previous_ref, held_ref, moving, si
 
 
 @njit(cache=True, error_model="numpy")
-def guard_residual(value, torque, torque_ref, margin, previous_ref, held_ref, moving, sign, height):
+def track_moves(torque_ref, previous_ref, held_ref, moving, sign, height, held):
+    """:func:`track_move` for every row into ``held`` (N,): whether its reference is held after
+    a move of h >= :data:`OVERSHOOT_SMALLEST_MOVE`."""
+    for i in range(held.shape[0]):
+        held[i] = track_move(i, torque_ref[i], previous_ref, held_ref, moving, sign, height)
+
+
+@njit(cache=True, error_model="numpy")
+def guard_residual(value, torque, torque_ref, margin, sign, height, held):
     """Eq. (RL7) for every row, ``value`` (N,) a_applied updated in place: while the reference
-    is held after a move (:func:`track_move`) and the measured torque is within ``margin`` h
-    of it or past it, d (r - tau) <= g h, a residual that pushes on (d a > 0) is set to 0, so
-    it may only pull back."""
+    is ``held`` after a move (:func:`track_moves`, which gives its sign d and height h) and the
+    measured torque is within ``margin`` h of it or past it, d (r - tau) <= g h, a residual
+    that pushes on (d a > 0) is set to 0, so it may only pull back."""
     for i in range(value.shape[0]):
-        r = torque_ref[i]
-        if track_move(i, r, previous_ref, held_ref, moving, sign, height):
-            if sign[i] * (r - torque[i]) <= margin * height[i] and sign[i] * value[i] > 0.0:
+        if held[i] and sign[i] * (torque_ref[i] - torque[i]) <= margin * height[i]:
+            if sign[i] * value[i] > 0.0:
                 value[i] = 0.0

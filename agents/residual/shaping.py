@@ -9,7 +9,7 @@ import numpy as np
 
 from agents.classical.controller import SWITCH
 from agents.residual.config import ResidualConfig
-from agents.residual.moves import fresh_moves, guard_residual
+from agents.residual.moves import fresh_moves, guard_residual, track_moves
 from dvsa_gym.observation import ObservationLayout
 
 
@@ -34,11 +34,15 @@ class AppliedResidual:
         """a_applied in the last control period."""
         self.lowpass = np.zeros(num_envs)
         """m of Eq. (RL4)."""
-        if config.overshoot_guard is not None and layout is None:
-            raise ValueError("the overshoot guard needs the observation layout")
+        self._tracking = config.overshoot_guard is not None or config.hold_scale is not None
+        if self._tracking and layout is None:
+            raise ValueError("the overshoot guard and the hold scale need the observation layout")
         self._columns = None if layout is None else (layout.torque, layout.torque_ref)
         self.moves = fresh_moves(num_envs)
-        """The move tracker of Eq. (RL7), on the observed reference."""
+        """The move tracker of Eqs. (RL1) (the hold scale) and (RL7), on the observed
+        reference."""
+        self.held = np.zeros(num_envs, dtype=np.bool_)
+        """Whether each row's observed reference is held after a move, this period."""
 
     @property
     def observed_lowpass(self) -> np.ndarray | None:
@@ -73,15 +77,21 @@ class AppliedResidual:
             step = cfg.control_period / cfg.residual_highpass
             moved = self.lowpass + step * (action - self.lowpass)
             self.lowpass = np.where(hold, self.lowpass, moved)
-        if cfg.overshoot_guard is not None:
+        if self._tracking:
             torque, torque_ref = self._columns
+            reference = np.ascontiguousarray(obs[:, torque_ref], dtype=np.float64)
+            track_moves(reference, *self.moves.values(), self.held)
+        if cfg.overshoot_guard is not None:
             shaped = np.array(shaped, dtype=np.float64)
+            moves = self.moves
             guard_residual(
                 shaped,
                 np.ascontiguousarray(obs[:, torque], dtype=np.float64),
-                np.ascontiguousarray(obs[:, torque_ref], dtype=np.float64),
+                reference,
                 float(cfg.overshoot_guard),
-                *self.moves.values(),
+                moves["sign"],
+                moves["height"],
+                self.held,
             )  # Eq. (RL7)
         self.value = np.where(hold, self.value, shaped)
         return self.value
