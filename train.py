@@ -57,6 +57,7 @@ DEFAULTS: dict[str, Any] = {
     "residual_scale": 0.2,
     "level_scales": [],
     "hold_scale": None,
+    "hold_scale_per_nm": None,
     "residual_penalty": 0.02,
     "overshoot_penalty": 0.0,
     "switch_gate": False,
@@ -197,6 +198,13 @@ def parse_args(argv: list[str] | None = None) -> dict[str, Any]:
         metavar="S",
         help="residual bound s while the reference is held after a move (steps, the end of a "
         "ramp), 0 < s <= 1; elsewhere --residual-scale or --level-scales (default: off)",
+    )
+    add(
+        "--hold-scale-per-nm",
+        type=POSITIVE_FLOAT,
+        metavar="K",
+        help="while the reference is held after a move of h Nm, the residual bound s is at most "
+        "K h, so a small step gets a small residual (default: off)",
     )
     add(
         "--residual-penalty",

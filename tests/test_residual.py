@@ -298,13 +298,20 @@ def test_guarded_residual_never_pushes_past_a_held_reference_in_the_engine(level
     assert pushes > 0  # short of the reference the push passes
 
 
-def test_hold_scale_bounds_the_residual_only_while_the_reference_is_held_after_a_move():
-    """Eq. (RL1) with ``hold_scale`` 0.05: with ideal sensors (no delay, no saturation) the
-    motor torque of each period is u_base + s tau_max a, s = 0.2 before the 1 Nm step is held
-    and 0.05 after it."""
+@pytest.mark.parametrize(
+    ("fields", "held_scale"),
+    [({"hold_scale": 0.05}, 0.05), ({"hold_scale_per_nm": 0.03}, 0.03)],
+)
+def test_hold_scales_bound_the_residual_only_while_the_reference_is_held_after_a_move(
+    fields, held_scale
+):
+    """Eq. (RL1) with ``hold_scale`` 0.05, or ``hold_scale_per_nm`` 0.03 on a 1 Nm step: with
+    ideal sensors (no delay, no saturation) the motor torque of each period is
+    u_base + s tau_max a, s = 0.2 before the step is held and 0.05 (0.03 = 0.03 / Nm x 1 Nm)
+    after it."""
     from agents.residual.engine import TRUTH_KEYS
 
-    config = ResidualConfig(base="arc", scenario="step-1", nonidealities="ideal", hold_scale=0.05)
+    config = ResidualConfig(base="arc", scenario="step-1", nonidealities="ideal", **fields)
     engine = ResidualEngine(config, 1)
     engine.reset()
     limit = engine.params.motor_torque_limit
@@ -315,8 +322,8 @@ def test_hold_scale_bounds_the_residual_only_while_the_reference_is_held_after_a
         motor = engine._truth[TRUTH_KEYS.index("motor_torque"), 0]
         scales.append((motor - u_base[0]) / (limit * action[0]))
     held = engine.applied.moves["height"][0] == 1.0
-    assert held and min(scales) == pytest.approx(0.05) and max(scales) == pytest.approx(0.2)
-    np.testing.assert_allclose(scales[-300:], 0.05)
+    assert held and min(scales) == pytest.approx(held_scale) and max(scales) == pytest.approx(0.2)
+    np.testing.assert_allclose(scales[-300:], held_scale)
 
 
 def test_bad_residual_config_names_the_field():
@@ -340,6 +347,8 @@ def test_bad_residual_config_names_the_field():
             ResidualConfig(hold_scale=hold)
     with pytest.raises(ValueError, match="overshoot_guard"):
         ResidualConfig(overshoot_guard=-0.1)
+    with pytest.raises(ValueError, match="hold_scale_per_nm"):
+        ResidualConfig(hold_scale_per_nm=0.0)
 
 
 def test_vec_env_episode_end_carries_terminal_observation():

@@ -39,6 +39,7 @@ FIELDS_ADDED_LATER: dict[str, Any] = {"preview": True,
     "level_scales": [],
     "overshoot_guard": None,
     "hold_scale": None,
+    "hold_scale_per_nm": None,
 }
 """Fields of :class:`ResidualConfig` added after model files were written, with the value that
 such files had in effect: a task record leaves a field out at that value
@@ -54,6 +55,9 @@ class ResidualConfig:
         residual_scale: s of Eq. (RL1), fraction of the motor torque limit; ``none`` uses 1.
         hold_scale: s of Eq. (RL1) while the observed reference is held after a move (the move
             tracker of Eq. RL7), in (0, 1]; None = the same s as otherwise, the default.
+        hold_scale_per_nm: k [1/Nm]: while the observed reference is held after a move of
+            height h, s of Eq. (RL1) is at most k h, so a small step gets a small residual;
+            None = off, the default.
         level_scales: s of Eq. (RL1) per stiffness level (one value per level, each in (0, 1]),
             chosen by the measured level; () = ``residual_scale`` at every level, the default.
         residual_penalty: c_a of Eq. (RL3), the weight of -c_a a^2 in the agent's reward.
@@ -79,6 +83,7 @@ class ResidualConfig:
     residual_scale: float = 0.2
     level_scales: tuple[float, ...] = ()
     hold_scale: float | None = None
+    hold_scale_per_nm: float | None = None
     residual_penalty: float = 0.0
     overshoot_penalty: float = 0.0
     switch_gate: bool = False
@@ -132,7 +137,13 @@ class ResidualConfig:
             isinstance(hold, (int, float)) and math.isfinite(hold) and 0.0 < hold <= 1.0
         ):
             raise ValueError(f"hold_scale must be None (off) or in (0, 1], got {hold!r}")
-        for name, value in (("level_scales", scales), ("hold_scale", hold)):
+        per_nm = self.hold_scale_per_nm
+        if per_nm is not None and not (
+            isinstance(per_nm, (int, float)) and math.isfinite(per_nm) and per_nm > 0.0
+        ):
+            raise ValueError(f"hold_scale_per_nm must be None (off) or > 0, got {per_nm!r}")
+        named = (("level_scales", scales), ("hold_scale", hold), ("hold_scale_per_nm", per_nm))
+        for name, value in named:
             if value not in ((), None) and self.base == "none":
                 raise ValueError(f"{name} needs a base controller (pure RL uses s = 1)")
         k = self.decision_period / self.control_period
@@ -155,12 +166,27 @@ class ResidualConfig:
     @property
     def scale_varies(self) -> bool:
         """Whether s of Eq. (RL1) differs between rows (:meth:`scales`)."""
-        return bool(self.level_scales) or self.hold_scale is not None
+        return bool(self.level_scales) or self.tracks_holds
 
-    def scales(self, level: np.ndarray, held: np.ndarray | None = None) -> np.ndarray | float:
-        """s of Eq. (RL1) for rows at the measured stiffness ``level`` (N,), ``held`` (N,) the
-        rows whose observed reference is held after a move: ``hold_scale`` there, else
-        ``level_scales`` of the level (rounded, clipped to the levels), else :attr:`scale`."""
+    @property
+    def tracks_holds(self) -> bool:
+        """Whether the residual's shaping or scale depends on the reference's last move."""
+        return (
+            self.hold_scale is not None
+            or self.hold_scale_per_nm is not None
+            or self.overshoot_guard is not None
+        )
+
+    def scales(
+        self,
+        level: np.ndarray,
+        held: np.ndarray | None = None,
+        height: np.ndarray | None = None,
+    ) -> np.ndarray | float:
+        """s of Eq. (RL1) for rows at the measured stiffness ``level`` (N,): ``level_scales``
+        of the level (rounded, clipped to the levels), else :attr:`scale`; in the rows ``held``
+        (N,) after a move of ``height`` h (N,), ``hold_scale`` instead, and at most
+        ``hold_scale_per_nm`` h."""
         if not self.scale_varies:
             return self.scale
         if self.level_scales:
@@ -170,6 +196,8 @@ class ResidualConfig:
             out = np.full(np.shape(level), self.scale)
         if self.hold_scale is not None:
             out = np.where(held, self.hold_scale, out)
+        if self.hold_scale_per_nm is not None:
+            out = np.where(held, np.minimum(out, self.hold_scale_per_nm * height), out)
         return out
 
     def task_config(self) -> TaskConfig:
@@ -187,6 +215,11 @@ class ResidualConfig:
             "residual_scale": self.residual_scale,
             **({"level_scales": list(self.level_scales)} if self.level_scales else {}),
             **({} if self.hold_scale is None else {"hold_scale": self.hold_scale}),
+            **(
+                {}
+                if self.hold_scale_per_nm is None
+                else {"hold_scale_per_nm": self.hold_scale_per_nm}
+            ),
             "switch_gate": self.switch_gate,
             "residual_highpass": self.residual_highpass,
             **({} if self.overshoot_guard is None else {"overshoot_guard": self.overshoot_guard}),

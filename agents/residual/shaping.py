@@ -34,7 +34,7 @@ class AppliedResidual:
         """a_applied in the last control period."""
         self.lowpass = np.zeros(num_envs)
         """m of Eq. (RL4)."""
-        self._tracking = config.overshoot_guard is not None or config.hold_scale is not None
+        self._tracking = config.tracks_holds
         if self._tracking and layout is None:
             raise ValueError("the overshoot guard and the hold scale need the observation layout")
         self._columns = None if layout is None else (layout.torque, layout.torque_ref)
