@@ -302,28 +302,33 @@ def test_guarded_residual_never_pushes_past_a_held_reference_in_the_engine(level
     ("fields", "held_scale"),
     [({"hold_scale": 0.05}, 0.05), ({"hold_scale_per_nm": 0.03}, 0.03)],
 )
-def test_hold_scales_bound_the_residual_only_while_the_reference_is_held_after_a_move(
+def test_hold_scales_bound_the_change_of_the_residual_while_the_reference_is_held(
     fields, held_scale
 ):
     """Eq. (RL1) with ``hold_scale`` 0.05, or ``hold_scale_per_nm`` 0.03 on a 1 Nm step: with
     ideal sensors (no delay, no saturation) the motor torque of each period is
-    u_base + s tau_max a, s = 0.2 before the step is held and 0.05 (0.03 = 0.03 / Nm x 1 Nm)
-    after it."""
+    u_base + tau_max rho, rho = 0.2 a before the step is held; from there rho keeps the value it
+    had and moves by s_h (a - a_0), s_h = 0.05 (0.03 / Nm x 1 Nm), a_0 the action before."""
     from agents.residual.engine import TRUTH_KEYS
 
     config = ResidualConfig(base="arc", scenario="step-1", nonidealities="ideal", **fields)
     engine = ResidualEngine(config, 1)
     engine.reset()
     limit = engine.params.motor_torque_limit
-    scales = []
-    for action in np.random.default_rng(3).uniform(-1, 1, (400, 1)):
-        u_base = engine.base_command.copy()
-        engine.step(action)
+    actions = np.random.default_rng(3).uniform(-1, 1, 400)
+    rho, was_held, anchor, previous = [0.0], False, None, 0.0
+    for action in actions:
+        u_base = engine.base_command[0]
+        engine.step(np.array([action]))
+        held = bool(engine.applied.held[0])
+        if held and not was_held:
+            anchor = (rho[-1], previous)
+        expected = anchor[0] + held_scale * (action - anchor[1]) if held else 0.2 * action
         motor = engine._truth[TRUTH_KEYS.index("motor_torque"), 0]
-        scales.append((motor - u_base[0]) / (limit * action[0]))
-    held = engine.applied.moves["height"][0] == 1.0
-    assert held and min(scales) == pytest.approx(held_scale) and max(scales) == pytest.approx(0.2)
-    np.testing.assert_allclose(scales[-300:], held_scale)
+        assert (motor - u_base) / limit == pytest.approx(expected, abs=1e-12)
+        rho.append(expected)
+        was_held, previous = held, action
+    assert was_held and anchor is not None and len(rho) == 401
 
 
 def test_bad_residual_config_names_the_field():

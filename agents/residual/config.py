@@ -194,11 +194,18 @@ class ResidualConfig:
             out = np.asarray(self.level_scales)[index]
         else:
             out = np.full(np.shape(level), self.scale)
+        if held is None:
+            return out
         if self.hold_scale is not None:
             out = np.where(held, self.hold_scale, out)
         if self.hold_scale_per_nm is not None:
             out = np.where(held, np.minimum(out, self.hold_scale_per_nm * height), out)
         return out
+
+    @property
+    def scales_holds(self) -> bool:
+        """Whether s of Eq. (RL1) is another one while the reference is held after a move."""
+        return self.hold_scale is not None or self.hold_scale_per_nm is not None
 
     def task_config(self) -> TaskConfig:
         return TaskConfig(

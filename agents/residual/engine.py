@@ -226,9 +226,10 @@ class ResidualEngine:
             applied = self.applied(action, self.base, self.obs)
             if cfg.scale_varies:
                 level = self.obs[:, self.layout.stiffness_level]
-                held, height = self.applied.held, self.applied.moves["height"]
-                tau_s = cfg.scales(level, held, height) * p.motor_torque_limit
-            u = self.base_command + tau_s * applied  # Eq. (RL1)
+                rho = self.applied.torque_fraction(applied, level)
+                u = self.base_command + p.motor_torque_limit * rho  # Eq. (RL1)
+            else:
+                u = self.base_command + tau_s * applied  # Eq. (RL1)
             obs = np.empty((n, self.layout.size))
             # step, observation and truth (true torque, reference) in one compiled call
             reward, term, trunc = task.step_observe(

@@ -95,11 +95,8 @@ class ResidualPolicy:
         self._count += 1
         tau_max = self.params.motor_torque_limit
         applied = self._applied(self._action, self.base, obs)
-        applied_state = self._applied
-        scale = self.config.scales(
-            obs[:, self.layout.stiffness_level], applied_state.held, applied_state.moves["height"]
-        )
-        u = u_base + scale * tau_max * applied  # Eq. (RL1)
+        rho = self._applied.torque_fraction(applied, obs[:, self.layout.stiffness_level])
+        u = u_base + tau_max * rho  # Eq. (RL1)
         motor = np.clip(u / tau_max, -1.0, 1.0).astype(np.float32)[:, None]
         action = {"motor": motor, "stiffness": level.astype(np.int64)}
         if single:

@@ -43,6 +43,34 @@ class AppliedResidual:
         reference."""
         self.held = np.zeros(num_envs, dtype=np.bool_)
         """Whether each row's observed reference is held after a move, this period."""
+        self._hold_state = self._fresh_hold_state(num_envs)
+        """rho and a_applied of the last period, and their values where the hold began."""
+
+    @staticmethod
+    def _fresh_hold_state(n: int) -> dict[str, np.ndarray]:
+        keys = ("last_rho", "last_applied", "anchor_rho", "anchor_applied")
+        return {**{key: np.zeros(n) for key in keys}, "was_held": np.zeros(n, dtype=bool)}
+
+    def torque_fraction(self, applied: np.ndarray, level: np.ndarray) -> np.ndarray | float:
+        """rho = s a_applied of Eq. (RL1), the residual as a fraction of tau_max, for rows at
+        the measured stiffness ``level`` (N,), after :meth:`__call__` of this period. With a
+        hold scale s_h, in a hold that began at period k_0: rho = rho_{k_0 - 1} +
+        s_h (a_applied - a_applied, k_0 - 1), so the residual keeps the value it had when the
+        move ended and only its change from there is scaled (a new scale is no torque step)."""
+        cfg = self.config
+        free = cfg.scales(level)
+        if not cfg.scales_holds:
+            return free * applied
+        state = self._hold_state
+        start = self.held & ~state["was_held"]
+        state["anchor_rho"] = np.where(start, state["last_rho"], state["anchor_rho"])
+        state["anchor_applied"] = np.where(start, state["last_applied"], state["anchor_applied"])
+        held_scale = cfg.scales(level, self.held, self.moves["height"])
+        change = held_scale * (applied - state["anchor_applied"])
+        rho = np.where(self.held, state["anchor_rho"] + change, free * applied)
+        state["last_rho"], state["last_applied"] = rho, np.array(applied, dtype=np.float64)
+        state["was_held"] = self.held.copy()
+        return rho
 
     @property
     def observed_lowpass(self) -> np.ndarray | None:
@@ -54,7 +82,10 @@ class AppliedResidual:
             self.value[:] = 0.0
             self.lowpass[:] = 0.0
             self.moves = fresh_moves(self.value.shape[0])
+            self._hold_state = self._fresh_hold_state(self.value.shape[0])
         else:
+            for key, value in self._fresh_hold_state(int(np.count_nonzero(mask))).items():
+                self._hold_state[key][mask] = value
             self.value[mask] = 0.0
             self.lowpass[mask] = 0.0
             for key, value in fresh_moves(int(np.count_nonzero(mask))).items():
