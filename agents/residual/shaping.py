@@ -23,7 +23,8 @@ class AppliedResidual:
       zero instead of fighting the base controller's integral action (m is frozen in SWITCH);
     - the overshoot guard (``overshoot_guard`` g, None = off), Eq. (RL7): while the observed
       reference is held after a move, a residual that would push the measured torque on past
-      it (within g of the move's height, or beyond) is 0.
+      it (within g of the move's height, or beyond) is 0;
+    - the scale of Eq. (RL1) itself, per level and in holds (:meth:`torque_fraction`).
     """
 
     def __init__(
@@ -56,7 +57,9 @@ class AppliedResidual:
         the measured stiffness ``level`` (N,), after :meth:`__call__` of this period. With a
         hold scale s_h, in a hold that began at period k_0: rho = rho_{k_0 - 1} +
         s_h (a_applied - a_applied, k_0 - 1), so the residual keeps the value it had when the
-        move ended and only its change from there is scaled (a new scale is no torque step)."""
+        move ended and only its change from there is scaled (switching s under a steady
+        residual would be a torque step; what each form measured: docs/envelope.md, "The
+        overshoot probes")."""
         cfg = self.config
         free = cfg.scales(level)
         if not cfg.scales_holds:
