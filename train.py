@@ -58,6 +58,7 @@ DEFAULTS: dict[str, Any] = {
     "level_scales": [],
     "hold_scale": None,
     "hold_scale_per_nm": None,
+    "hold_rate_limit": None,
     "residual_penalty": 0.02,
     "overshoot_penalty": 0.0,
     "switch_gate": False,
@@ -205,6 +206,13 @@ def parse_args(argv: list[str] | None = None) -> dict[str, Any]:
         metavar="K",
         help="while the reference is held after a move of h Nm, the residual bound s is at most "
         "K h, so a small step gets a small residual (default: off)",
+    )
+    add(
+        "--hold-rate-limit",
+        type=POSITIVE_FLOAT,
+        metavar="R",
+        help="while the reference is held after a move, and in a step's first period, the "
+        "applied residual changes by at most R per control period (default: off)",
     )
     add(
         "--residual-penalty",

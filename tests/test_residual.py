@@ -331,6 +331,25 @@ def test_hold_scales_bound_the_change_of_the_residual_while_the_reference_is_hel
     assert was_held and anchor is not None and len(rho) == 401
 
 
+def test_hold_rate_limit_slows_the_residual_only_where_the_reference_is_held_after_a_move():
+    """``hold_rate_limit`` R = 0.001: on random envelope scenarios with random actions, the
+    applied residual moves by at most R per period wherever the observed reference is held
+    after a move, and freely (by more than R) in some other period."""
+    config = ResidualConfig(base="arc", scenario="random-envelope", hold_rate_limit=1e-3)
+    engine = ResidualEngine(config, 4, seeds=[0, 1, 2, 3])
+    engine.reset()
+    last = engine.applied.value.copy()
+    free = 0
+    for action in np.random.default_rng(4).uniform(-1, 1, (3000, 4)):
+        engine.step(action, autoreset=False)
+        change = np.abs(engine.applied.value - last)
+        held = engine.applied.held
+        assert np.all(change[held] <= 1e-3 + 1e-12)
+        free += np.count_nonzero(change[~held] > 1e-3)
+        last = engine.applied.value.copy()
+    assert free > 0 and engine.applied.held.any()
+
+
 def test_bad_residual_config_names_the_field():
     with pytest.raises(ValueError, match="base"):
         ResidualConfig(base="lqr")
@@ -354,6 +373,8 @@ def test_bad_residual_config_names_the_field():
         ResidualConfig(overshoot_guard=-0.1)
     with pytest.raises(ValueError, match="hold_scale_per_nm"):
         ResidualConfig(hold_scale_per_nm=0.0)
+    with pytest.raises(ValueError, match="hold_rate_limit"):
+        ResidualConfig(hold_rate_limit=-1e-3)
 
 
 def test_vec_env_episode_end_carries_terminal_observation():

@@ -40,6 +40,7 @@ FIELDS_ADDED_LATER: dict[str, Any] = {"preview": True,
     "overshoot_guard": None,
     "hold_scale": None,
     "hold_scale_per_nm": None,
+    "hold_rate_limit": None,
 }
 """Fields of :class:`ResidualConfig` added after model files were written, with the value that
 such files had in effect: a task record leaves a field out at that value
@@ -57,6 +58,9 @@ class ResidualConfig:
             tracker of Eq. RL7), in (0, 1]; None = the same s as otherwise, the default.
         hold_scale_per_nm: k [1/Nm]: while the observed reference is held after a move of
             height h, s of Eq. (RL1) is at most k h, so a small step gets a small residual;
+            None = off, the default.
+        hold_rate_limit: R: while the observed reference is held after a move, and in the first
+            period of a move (a step), a_applied changes by at most R per control period;
             None = off, the default.
         level_scales: s of Eq. (RL1) per stiffness level (one value per level, each in (0, 1]),
             chosen by the measured level; () = ``residual_scale`` at every level, the default.
@@ -84,6 +88,7 @@ class ResidualConfig:
     level_scales: tuple[float, ...] = ()
     hold_scale: float | None = None
     hold_scale_per_nm: float | None = None
+    hold_rate_limit: float | None = None
     residual_penalty: float = 0.0
     overshoot_penalty: float = 0.0
     switch_gate: bool = False
@@ -142,6 +147,11 @@ class ResidualConfig:
             isinstance(per_nm, (int, float)) and math.isfinite(per_nm) and per_nm > 0.0
         ):
             raise ValueError(f"hold_scale_per_nm must be None (off) or > 0, got {per_nm!r}")
+        rate = self.hold_rate_limit
+        if rate is not None and not (
+            isinstance(rate, (int, float)) and math.isfinite(rate) and 0.0 < rate <= 2.0
+        ):
+            raise ValueError(f"hold_rate_limit must be None (off) or in (0, 2], got {rate!r}")
         named = (("level_scales", scales), ("hold_scale", hold), ("hold_scale_per_nm", per_nm))
         for name, value in named:
             if value not in ((), None) and self.base == "none":
@@ -175,6 +185,7 @@ class ResidualConfig:
             self.hold_scale is not None
             or self.hold_scale_per_nm is not None
             or self.overshoot_guard is not None
+            or self.hold_rate_limit is not None
         )
 
     def scales(
@@ -217,11 +228,13 @@ class ResidualConfig:
 
     def env_signature(self) -> dict[str, Any]:
         """The fields a model depends on: a model is refused for any other signature."""
+        rate_limit = self.hold_rate_limit
         return {
             "base": self.base,
             "residual_scale": self.residual_scale,
             **({"level_scales": list(self.level_scales)} if self.level_scales else {}),
             **({} if self.hold_scale is None else {"hold_scale": self.hold_scale}),
+            **({} if rate_limit is None else {"hold_rate_limit": rate_limit}),
             **(
                 {}
                 if self.hold_scale_per_nm is None

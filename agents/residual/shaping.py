@@ -114,7 +114,14 @@ class AppliedResidual:
         if self._tracking:
             torque, torque_ref = self._columns
             reference = np.ascontiguousarray(obs[:, torque_ref], dtype=np.float64)
-            track_moves(reference, *self.moves.values(), self.held)
+            moves = self.moves
+            step_starts = (reference != moves["previous_ref"]) & ~moves["moving"]
+            track_moves(reference, *moves.values(), self.held)
+        if cfg.hold_rate_limit is not None:  # held after a move, or the first period of one
+            limited = self.held | step_starts
+            rate = cfg.hold_rate_limit
+            bounded = np.clip(shaped, self.value - rate, self.value + rate)
+            shaped = np.where(limited, bounded, shaped)
         if cfg.overshoot_guard is not None:
             shaped = np.array(shaped, dtype=np.float64)
             moves = self.moves
