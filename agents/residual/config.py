@@ -34,7 +34,8 @@ CONFIG_FILE = "config.json"
 MODEL_FILE = "model.zip"
 
 
-FIELDS_ADDED_LATER: dict[str, Any] = {"preview": True,
+FIELDS_ADDED_LATER: dict[str, Any] = {
+    "preview": True,
     "overshoot_penalty": 0.0,
     "level_scales": [],
     "overshoot_guard": None,
@@ -45,6 +46,32 @@ FIELDS_ADDED_LATER: dict[str, Any] = {"preview": True,
 """Fields of :class:`ResidualConfig` added after model files were written, with the value that
 such files had in effect: a task record leaves a field out at that value
 (:func:`agents.residual.modelfile.task_record`), so those files still load and resume."""
+OPTIONAL_SIGNATURE_FIELDS = (
+    "level_scales",
+    "hold_scale",
+    "hold_scale_per_nm",
+    "hold_rate_limit",
+    "overshoot_guard",
+)
+"""Fields added later that change what an action does: in the signature when not at their
+earlier value."""
+
+
+def json_value(value: Any) -> Any:
+    """``value`` as JSON gives it back (a tuple as a list)."""
+    return json.loads(json.dumps(value))
+
+
+def _check_optional(
+    name: str, value: Any, low: float, high: float, allowed: str, open_low: bool = False
+) -> None:
+    """ValueError unless ``value`` is None or a finite number in [low, high] ((low, high]
+    with ``open_low``), naming the field and ``allowed``."""
+    if value is None:
+        return
+    ok = isinstance(value, (int, float)) and not isinstance(value, bool) and math.isfinite(value)
+    if not (ok and (low < value if open_low else low <= value) and value <= high):
+        raise ValueError(f"{name} must be None (off) or {allowed}, got {value!r}")
 
 
 @dataclass(frozen=True)
@@ -118,11 +145,7 @@ class ResidualConfig:
                 f"residual_highpass must be 0 (off) or >= control_period "
                 f"({self.control_period!r} s), got {tau_h!r}"
             )
-        guard = self.overshoot_guard
-        if guard is not None and not (
-            isinstance(guard, (int, float)) and math.isfinite(guard) and 0.0 <= guard <= 1.0
-        ):
-            raise ValueError(f"overshoot_guard must be None (off) or in [0, 1], got {guard!r}")
+        _check_optional("overshoot_guard", self.overshoot_guard, 0.0, 1.0, "in [0, 1]")
         if not (0.0 < self.residual_scale <= 1.0):
             raise ValueError(f"residual_scale must be in (0, 1], got {self.residual_scale!r}")
         try:
@@ -137,21 +160,10 @@ class ResidualConfig:
                 f"level_scales must be empty or hold {NUM_LEVELS} values in (0, 1], one per "
                 f"stiffness level, got {list(scales)!r}"
             )
-        hold = self.hold_scale
-        if hold is not None and not (
-            isinstance(hold, (int, float)) and math.isfinite(hold) and 0.0 < hold <= 1.0
-        ):
-            raise ValueError(f"hold_scale must be None (off) or in (0, 1], got {hold!r}")
-        per_nm = self.hold_scale_per_nm
-        if per_nm is not None and not (
-            isinstance(per_nm, (int, float)) and math.isfinite(per_nm) and per_nm > 0.0
-        ):
-            raise ValueError(f"hold_scale_per_nm must be None (off) or > 0, got {per_nm!r}")
-        rate = self.hold_rate_limit
-        if rate is not None and not (
-            isinstance(rate, (int, float)) and math.isfinite(rate) and 0.0 < rate <= 2.0
-        ):
-            raise ValueError(f"hold_rate_limit must be None (off) or in (0, 2], got {rate!r}")
+        _check_optional("hold_scale", self.hold_scale, 0.0, 1.0, "in (0, 1]", open_low=True)
+        _check_optional("hold_scale_per_nm", self.hold_scale_per_nm, 0.0, math.inf, "> 0", True)
+        _check_optional("hold_rate_limit", self.hold_rate_limit, 0.0, 2.0, "in (0, 2]", True)
+        hold, per_nm = self.hold_scale, self.hold_scale_per_nm
         named = (("level_scales", scales), ("hold_scale", hold), ("hold_scale_per_nm", per_nm))
         for name, value in named:
             if value not in ((), None) and self.base == "none":
@@ -176,7 +188,7 @@ class ResidualConfig:
     @property
     def scale_varies(self) -> bool:
         """Whether s of Eq. (RL1) differs between rows (:meth:`scales`)."""
-        return bool(self.level_scales) or self.tracks_holds
+        return bool(self.level_scales) or self.scales_holds
 
     @property
     def tracks_holds(self) -> bool:
@@ -228,21 +240,17 @@ class ResidualConfig:
 
     def env_signature(self) -> dict[str, Any]:
         """The fields a model depends on: a model is refused for any other signature."""
-        rate_limit = self.hold_rate_limit
+        set_only = {  # in the signature only when set, so earlier model files still match
+            key: value
+            for key in OPTIONAL_SIGNATURE_FIELDS
+            if (value := json_value(getattr(self, key))) != FIELDS_ADDED_LATER[key]
+        }
         return {
             "base": self.base,
             "residual_scale": self.residual_scale,
-            **({"level_scales": list(self.level_scales)} if self.level_scales else {}),
-            **({} if self.hold_scale is None else {"hold_scale": self.hold_scale}),
-            **({} if rate_limit is None else {"hold_rate_limit": rate_limit}),
-            **(
-                {}
-                if self.hold_scale_per_nm is None
-                else {"hold_scale_per_nm": self.hold_scale_per_nm}
-            ),
             "switch_gate": self.switch_gate,
             "residual_highpass": self.residual_highpass,
-            **({} if self.overshoot_guard is None else {"overshoot_guard": self.overshoot_guard}),
+            **set_only,
             "decision_period": self.decision_period,
             "control_period": self.control_period,
             "observation": feature_names(self),

@@ -17,7 +17,7 @@ from numba import njit
 from agents.classical import make_controller
 from agents.residual.config import ResidualConfig
 from agents.residual.features import features
-from agents.residual.moves import fresh_moves, overshoot_cost
+from agents.residual.moves import fresh_moves, overshoot_cost, reset_rows
 from agents.residual.shaping import AppliedResidual
 from dvsa_gym.task import TRUTH_KEYS, Task
 
@@ -290,8 +290,7 @@ class ResidualEngine:
         self.applied.reset_rows(mask)
         for value in self._episode_stats.values():
             value[mask] = 0
-        for key, value in fresh_moves(int(np.count_nonzero(mask))).items():
-            self._moves[key][mask] = value
+        reset_rows(self._moves, fresh_moves, mask)
         fresh = self.task.observation(self._rngs)
         self.obs = np.where(mask[:, None], fresh, self.obs)
         self._plan_base()

@@ -40,6 +40,7 @@ from agents.residual.config import (
     ResidualConfig,
     describe_differences,
     differences,
+    json_value,
 )
 from dvsa_gym.files import atomic_write
 
@@ -61,11 +62,6 @@ ACTIVATIONS = ("Tanh", "ReLU", "ELU", "LeakyReLU", "GELU", "SiLU")
 MAX_LAYER_WIDTH = 4096
 MAX_LAYERS = 8
 POLICIES = {"PPO": "ActorCriticPolicy", "SAC": "SACPolicy"}
-
-
-def json_value(value: Any) -> Any:
-    """``value`` as JSON gives it back (a tuple as a list)."""
-    return json.loads(json.dumps(value))
 
 
 def task_record(config: ResidualConfig) -> dict[str, Any]:

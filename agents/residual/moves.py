@@ -27,6 +27,13 @@ def fresh_moves(n: int) -> dict[str, np.ndarray]:
     }
 
 
+def reset_rows(state: dict[str, np.ndarray], fresh, mask: np.ndarray) -> None:
+    """Put the rows of ``mask`` of a per-row ``state`` (arrays by name) back to what
+    ``fresh(n)`` gives for n new rows, in place."""
+    for key, value in fresh(int(np.count_nonzero(mask))).items():
+        state[key][mask] = value
+
+
 @njit(cache=True, error_model="numpy")
 def track_move(i, r, previous_ref, held_ref, moving, sign, height):
     """Row ``i`` sees the reference ``r``; returns True while it is held after a move of

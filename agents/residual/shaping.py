@@ -9,7 +9,7 @@ import numpy as np
 
 from agents.classical.controller import SWITCH
 from agents.residual.config import ResidualConfig
-from agents.residual.moves import fresh_moves, guard_residual, track_moves
+from agents.residual.moves import fresh_moves, guard_residual, reset_rows, track_moves
 from dvsa_gym.observation import ObservationLayout
 
 
@@ -87,18 +87,17 @@ class AppliedResidual:
             self.moves = fresh_moves(self.value.shape[0])
             self._hold_state = self._fresh_hold_state(self.value.shape[0])
         else:
-            for key, value in self._fresh_hold_state(int(np.count_nonzero(mask))).items():
-                self._hold_state[key][mask] = value
             self.value[mask] = 0.0
             self.lowpass[mask] = 0.0
-            for key, value in fresh_moves(int(np.count_nonzero(mask))).items():
-                self.moves[key][mask] = value
+            reset_rows(self.moves, fresh_moves, mask)
+            reset_rows(self._hold_state, self._fresh_hold_state, mask)
 
     def __call__(
         self, action: np.ndarray, base: Any, obs: np.ndarray | None = None
     ) -> np.ndarray:
         """a_applied for this control period, given the agent's held ``action`` (N,) and, for
-        the overshoot guard, the env observation ``obs`` (N, size) the base acted on."""
+        the shapers that follow the reference's moves (the guard, the hold rate limit, the hold
+        scales' tracker), the env observation ``obs`` (N, size) the base acted on."""
         cfg = self.config
         hold = (
             base.phase == SWITCH
