@@ -81,6 +81,7 @@ DEFAULTS: dict[str, Any] = {
     "log_std_init": -2.0,
     "lr_schedule": "constant",
     "selection": "families",
+    "selection_mean_target": 1.0,
     "validation_suite": "validation-envelope",
 }
 
@@ -338,6 +339,14 @@ def parse_args(argv: list[str] | None = None) -> dict[str, Any]:
         f"(default {DEFAULTS['selection']})",
     )
     add(
+        "--selection-mean-target",
+        type=float,
+        help="'--selection families' keeps the lowest S = max(worst family ratio, mean ratio to "
+        "the best classical / this), in (0, 1]: 1 weighs the mean as a family, 0.8 holds the "
+        "mean to issue 14's floor (docs/residual.md, Eq. RL5; default "
+        f"{DEFAULTS['selection_mean_target']})",
+    )
+    add(
         "--validation-suite",
         choices=list(VALIDATION_SUITES),
         help="the suite '--selection families' scores on: 'validation', the benchmark's "
@@ -401,6 +410,11 @@ def parse_args(argv: list[str] | None = None) -> dict[str, Any]:
         parser.error(f"--learning-rate must be > 0, got {options['learning_rate']}")
     if options["selection"] not in ("families", "reward"):
         parser.error(f"--selection must be 'families' or 'reward', got {options['selection']!r}")
+    target = options["selection_mean_target"]
+    if isinstance(target, bool) or not (
+        isinstance(target, (int, float)) and math.isfinite(target) and 0.0 < target <= 1.0
+    ):
+        parser.error(f"--selection-mean-target must be in (0, 1], got {target!r}")
     if options["validation_suite"] not in VALIDATION_SUITES:
         parser.error(
             f"--validation-suite must be one of {list(VALIDATION_SUITES)}, "

@@ -741,3 +741,29 @@ def test_family_selection_keeps_the_model_with_the_lowest_worst_family_ratio(tmp
         model.policy.action_net.bias.fill_(1.0)  # a full positive residual: far worse
     selection.on_step()
     assert selection.best_ratio == first and not kept.exists()
+
+
+def test_a_mean_target_below_one_holds_the_mean_to_that_fraction_of_the_best_classical():
+    from agents.residual.validation import FamilyScores, selection_score
+
+    def scores(step: float, sine: float) -> FamilyScores:
+        return FamilyScores({"step": step, "sine": sine}, {"step": 1, "sine": 1}, 0, 0)
+
+    base = scores(1.0, 1.0)
+    model = scores(1.02, 0.7)  # 2 % worse on steps, mean 0.86 of the base's
+    plain = selection_score(model, base, {"arc": base})
+    assert plain["best classical"] == pytest.approx(0.86)
+    assert plain["worst"] == pytest.approx(1.02)  # Eq. (RL5): the step family decides
+    held = selection_score(model, base, {"arc": base}, mean_target=0.8)
+    assert held["best classical"] == pytest.approx(0.86)  # the logged ratio is the raw one
+    assert held["worst"] == pytest.approx(0.86 / 0.8)  # the mean, 7.5 % short of 0.8, decides
+    for bad in (0.0, 1.5, float("nan")):
+        with pytest.raises(ValueError, match="mean_target must be in \\(0, 1\\]"):
+            selection_score(model, base, {"arc": base}, mean_target=bad)
+
+
+@pytest.mark.parametrize("value", ["0", "1.2", "nan"])
+def test_train_refuses_a_selection_mean_target_outside_0_1(value, capsys):
+    with pytest.raises(SystemExit):
+        train.parse_args(["--selection-mean-target", value])
+    assert "--selection-mean-target must be in (0, 1]" in capsys.readouterr().err

@@ -117,7 +117,7 @@ TASK_OPTIONS = (
     "nonidealities",
 )
 """train.py's options that are fields of the :class:`ResidualConfig` (the task)."""
-OPTIONS_BEFORE_THEY_EXISTED = {"validation_suite": "validation"}
+OPTIONS_BEFORE_THEY_EXISTED = {"validation_suite": "validation", "selection_mean_target": 1.0}
 """The value an option had, in effect, in run folders written before it was an option: such a
 folder is read, and resumed, as what it was (its kept model's S was computed on ``validation``)."""
 
@@ -423,6 +423,11 @@ def run(options: dict[str, Any], command: str) -> int:
                 None
                 if reference is None
                 else classical_scores(config, CONTROLLER_NAMES, reference, cases)
+            ),
+            mean_target=float(
+                options.get(
+                    "selection_mean_target", OPTIONS_BEFORE_THEY_EXISTED["selection_mean_target"]
+                )
             ),
         )
     eval_callback = ControlEvalCallback(

@@ -162,6 +162,8 @@ class FamilySelection(BaseCallback):
             known already (:func:`agents.residual.validation.classical_scores`; the seeds of
             ``benchmarks/seeds.py`` share one computation); else computed at the first
             validation.
+        mean_target: the ``mean_target`` of
+            :func:`agents.residual.validation.selection_score` (``--selection-mean-target``).
     """
 
     def __init__(
@@ -172,8 +174,10 @@ class FamilySelection(BaseCallback):
         keep_dir: str | Path | None = None,
         save: Save | None = None,
         classical: dict[str, FamilyScores] | None = None,
+        mean_target: float = 1.0,
     ) -> None:
         super().__init__()
+        self.mean_target = float(mean_target)
         self.save = saver(validator.config) if save is None else save
         self.validator = validator
         self.path = Path(path)
@@ -192,7 +196,7 @@ class FamilySelection(BaseCallback):
             self.classical = {name: run(name) for name in CONTROLLER_NAMES}
             self.base = self.classical[self.validator.base_name]
         scores = self.validator.run(model_actor(self.model))
-        ratios = selection_score(scores, self.base, self.classical)
+        ratios = selection_score(scores, self.base, self.classical, self.mean_target)
         for name, ratio in ratios.items():
             self.logger.record(f"validation/{name.replace(' ', '_')}_iae_ratio", ratio)
         self.logger.record("validation/refused_switches", scores.refused_switches)

@@ -14,6 +14,7 @@ compares a policy's scores with the classical controllers'.
 from __future__ import annotations
 
 import dataclasses
+import math
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass
 
@@ -51,14 +52,21 @@ class FamilyScores:
 
 
 def selection_score(
-    scores: FamilyScores, base: FamilyScores, classical: dict[str, FamilyScores]
+    scores: FamilyScores,
+    base: FamilyScores,
+    classical: dict[str, FamilyScores],
+    mean_target: float = 1.0,
 ) -> dict[str, float]:
     """Eq. (RL5), the ratios model selection compares (docs/residual.md, "Model selection"):
     the IAE ratio to the base in every family, and the mean IAE's ratio to the best classical
-    controller's (``best classical``); ``worst`` is the largest of them (lower is better)."""
+    controller's (``best classical``); ``worst`` is S, the largest of the family ratios and
+    ``best classical / mean_target`` (lower is better; ``mean_target`` = 1 is Eq. RL5 as
+    first written, < 1 asks the mean for that much more than the families)."""
+    if not (math.isfinite(mean_target) and 0.0 < mean_target <= 1.0):
+        raise ValueError(f"mean_target must be in (0, 1], got {mean_target!r}")
     ratios = {family: scores.iae[family] / base.iae[family] for family in base.iae}
     ratios["best classical"] = scores.mean_iae / min(c.mean_iae for c in classical.values())
-    ratios["worst"] = max(ratios.values())
+    ratios["worst"] = max(max(ratios.values()), ratios["best classical"] / mean_target)
     return ratios
 
 
