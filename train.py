@@ -59,6 +59,7 @@ DEFAULTS: dict[str, Any] = {
     "hold_scale": None,
     "hold_scale_per_nm": None,
     "hold_rate_limit": None,
+    "hold_rate_limit_per_nm": None,
     "residual_penalty": 0.02,
     "overshoot_penalty": 0.0,
     "switch_gate": False,
@@ -214,6 +215,13 @@ def parse_args(argv: list[str] | None = None) -> dict[str, Any]:
         metavar="R",
         help="while the reference is held after a move, and in a step's first period, the "
         "applied residual changes by at most R per control period (default: off)",
+    )
+    add(
+        "--hold-rate-limit-per-nm",
+        type=POSITIVE_FLOAT,
+        metavar="K",
+        help="the same limit sized to the move: R = K h for a move of h Nm (at most "
+        "--hold-rate-limit when both are given) (default: off)",
     )
     add(
         "--residual-penalty",

@@ -350,6 +350,32 @@ def test_hold_rate_limit_slows_the_residual_only_where_the_reference_is_held_aft
     assert free > 0 and engine.applied.held.any()
 
 
+def test_hold_rate_limit_per_nm_sizes_the_limit_to_the_move_held():
+    """``hold_rate_limit_per_nm`` k = 0.002 / Nm: wherever the observed reference is held after
+    a move of h, the applied residual moves by at most k h per period, so a small step's
+    residual moves less than a large step's; with ``hold_rate_limit`` also set, by at most the
+    smaller of the two."""
+    for cap in (None, 1e-3):
+        config = ResidualConfig(
+            base="arc", scenario="random-envelope", hold_rate_limit=cap, hold_rate_limit_per_nm=2e-3
+        )
+        engine = ResidualEngine(config, 4, seeds=[0, 1, 2, 3])
+        engine.reset()
+        last = engine.applied.value.copy()
+        heights = set()
+        for action in np.random.default_rng(4).uniform(-1, 1, (3000, 4)):
+            engine.step(action, autoreset=False)
+            change = np.abs(engine.applied.value - last)
+            held = engine.applied.held
+            height = engine.applied.moves["height"]
+            limit = 2e-3 * height if cap is None else np.minimum(cap, 2e-3 * height)
+            assert np.all(change[held] <= limit[held] + 1e-12)
+            heights |= set(np.round(height[held], 3).tolist())
+            last = engine.applied.value.copy()
+        assert len(heights) > 1  # moves of several heights were held
+    assert config.rate_limits(np.array([0.1, 1.0])) == pytest.approx([2e-4, 1e-3])
+
+
 def test_bad_residual_config_names_the_field():
     with pytest.raises(ValueError, match="base"):
         ResidualConfig(base="lqr")
@@ -375,6 +401,8 @@ def test_bad_residual_config_names_the_field():
         ResidualConfig(hold_scale_per_nm=0.0)
     with pytest.raises(ValueError, match="hold_rate_limit"):
         ResidualConfig(hold_rate_limit=-1e-3)
+    with pytest.raises(ValueError, match="hold_rate_limit_per_nm"):
+        ResidualConfig(hold_rate_limit_per_nm=float("inf"))
 
 
 def test_vec_env_episode_end_carries_terminal_observation():

@@ -42,6 +42,7 @@ FIELDS_ADDED_LATER: dict[str, Any] = {
     "hold_scale": None,
     "hold_scale_per_nm": None,
     "hold_rate_limit": None,
+    "hold_rate_limit_per_nm": None,
 }
 """Fields of :class:`ResidualConfig` added after model files were written, with the value that
 such files had in effect: a task record leaves a field out at that value
@@ -51,6 +52,7 @@ OPTIONAL_SIGNATURE_FIELDS = (
     "hold_scale",
     "hold_scale_per_nm",
     "hold_rate_limit",
+    "hold_rate_limit_per_nm",
     "overshoot_guard",
 )
 """Fields added later that change what an action does: in the signature when not at their
@@ -89,6 +91,9 @@ class ResidualConfig:
         hold_rate_limit: R: while the observed reference is held after a move, and in the first
             period of a move (a step), a_applied changes by at most R per control period;
             None = off, the default.
+        hold_rate_limit_per_nm: k_R [1/Nm]: the same limit sized to the move, R = k_R h (h the
+            height of the move held, or of the step in its first period), at most
+            ``hold_rate_limit`` when both are set; None = off, the default.
         level_scales: s of Eq. (RL1) per stiffness level (one value per level, each in (0, 1]),
             chosen by the measured level; () = ``residual_scale`` at every level, the default.
         residual_penalty: c_a of Eq. (RL3), the weight of -c_a a^2 in the agent's reward.
@@ -116,6 +121,7 @@ class ResidualConfig:
     hold_scale: float | None = None
     hold_scale_per_nm: float | None = None
     hold_rate_limit: float | None = None
+    hold_rate_limit_per_nm: float | None = None
     residual_penalty: float = 0.0
     overshoot_penalty: float = 0.0
     switch_gate: bool = False
@@ -163,6 +169,9 @@ class ResidualConfig:
         _check_optional("hold_scale", self.hold_scale, 0.0, 1.0, "in (0, 1]", open_low=True)
         _check_optional("hold_scale_per_nm", self.hold_scale_per_nm, 0.0, math.inf, "> 0", True)
         _check_optional("hold_rate_limit", self.hold_rate_limit, 0.0, 2.0, "in (0, 2]", True)
+        _check_optional(
+            "hold_rate_limit_per_nm", self.hold_rate_limit_per_nm, 0.0, math.inf, "> 0", True
+        )
         hold, per_nm = self.hold_scale, self.hold_scale_per_nm
         named = (("level_scales", scales), ("hold_scale", hold), ("hold_scale_per_nm", per_nm))
         for name, value in named:
@@ -197,8 +206,21 @@ class ResidualConfig:
             self.hold_scale is not None
             or self.hold_scale_per_nm is not None
             or self.overshoot_guard is not None
-            or self.hold_rate_limit is not None
+            or self.rate_limited
         )
+
+    @property
+    def rate_limited(self) -> bool:
+        """Whether a_applied's change is bounded in holds and at steps (either rate limit)."""
+        return self.hold_rate_limit is not None or self.hold_rate_limit_per_nm is not None
+
+    def rate_limits(self, height: np.ndarray) -> np.ndarray | float:
+        """R per row for moves of ``height`` h (N,) [Nm]: ``hold_rate_limit``, and at most
+        ``hold_rate_limit_per_nm`` h (docs/residual.md, "Optional hold rate limit")."""
+        limit = math.inf if self.hold_rate_limit is None else self.hold_rate_limit
+        if self.hold_rate_limit_per_nm is None:
+            return limit
+        return np.minimum(limit, self.hold_rate_limit_per_nm * np.asarray(height))
 
     def scales(
         self,

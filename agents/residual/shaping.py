@@ -116,9 +116,10 @@ class AppliedResidual:
             moves = self.moves
             step_starts = (reference != moves["previous_ref"]) & ~moves["moving"]
             track_moves(reference, *moves.values(), self.held)
-        if cfg.hold_rate_limit is not None:  # held after a move, or the first period of one
+        if cfg.rate_limited:  # held after a move, or the first period of one
             limited = self.held | step_starts
-            rate = cfg.hold_rate_limit
+            height = np.where(step_starts, np.abs(reference - moves["held_ref"]), moves["height"])
+            rate = cfg.rate_limits(height)
             bounded = np.clip(shaped, self.value - rate, self.value + rate)
             shaped = np.where(limited, bounded, shaped)
         if cfg.overshoot_guard is not None:
