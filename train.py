@@ -60,6 +60,7 @@ DEFAULTS: dict[str, Any] = {
     "hold_scale_per_nm": None,
     "hold_rate_limit": None,
     "hold_rate_limit_per_nm": None,
+    "observe_applied": False,
     "residual_penalty": 0.02,
     "overshoot_penalty": 0.0,
     "switch_gate": False,
@@ -222,6 +223,14 @@ def parse_args(argv: list[str] | None = None) -> dict[str, Any]:
         metavar="K",
         help="the same limit sized to the move: R = K h for a move of h Nm (at most "
         "--hold-rate-limit when both are given) (default: off)",
+    )
+    add(
+        "--observe-applied",
+        action=argparse.BooleanOptionalAction,
+        help="show the agent the residual applied in the last period (after the shapers) "
+        "instead of its last action, entry 17 of Eq. RL2 (default "
+        + ("on" if DEFAULTS["observe_applied"] else "off")
+        + ")",
     )
     add(
         "--residual-penalty",

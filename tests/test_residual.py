@@ -795,3 +795,28 @@ def test_train_refuses_a_selection_mean_target_outside_0_1(value, capsys):
     with pytest.raises(SystemExit):
         train.parse_args(["--selection-mean-target", value])
     assert "--selection-mean-target must be in (0, 1]" in capsys.readouterr().err
+
+
+def test_observe_applied_shows_the_agent_the_residual_the_shapers_let_through():
+    """With a rate limit the applied residual lags the agent's action; ``observe_applied``
+    puts a_applied of the last period in entry 17 of Eq. (RL2), renamed in the signature."""
+    from agents.residual.features import APPLIED_FEATURE, PREVIOUS_ACTION, feature_names
+
+    config = ResidualConfig(
+        base="arc", scenario="random-envelope", hold_rate_limit=1e-4, observe_applied=True
+    )
+    assert feature_names(config)[17] == APPLIED_FEATURE
+    assert feature_names(ResidualConfig())[17] == PREVIOUS_ACTION
+    assert config.env_signature()["observe_applied"] is True
+    assert "observe_applied" not in ResidualConfig().env_signature()
+    engine = ResidualEngine(config, 4, seeds=[0, 1, 2, 3])
+    obs = engine.reset()
+    assert np.all(obs[:, 17] == 0.0)
+    lagged = 0
+    for action in np.random.default_rng(5).uniform(-1, 1, (2000, 4)):
+        obs, *_ = engine.step(action, autoreset=False)
+        np.testing.assert_array_equal(obs[:, 17], engine.applied.value.astype(np.float32))
+        lagged += np.count_nonzero(np.abs(engine.applied.value - action) > 1e-3)
+    assert lagged > 0  # the rate limit held the applied residual back somewhere
+    with pytest.raises(ValueError, match="observe_applied"):
+        ResidualConfig(observe_applied=1)

@@ -43,6 +43,7 @@ FIELDS_ADDED_LATER: dict[str, Any] = {
     "hold_scale_per_nm": None,
     "hold_rate_limit": None,
     "hold_rate_limit_per_nm": None,
+    "observe_applied": False,
 }
 """Fields of :class:`ResidualConfig` added after model files were written, with the value that
 such files had in effect: a task record leaves a field out at that value
@@ -54,6 +55,7 @@ OPTIONAL_SIGNATURE_FIELDS = (
     "hold_rate_limit",
     "hold_rate_limit_per_nm",
     "overshoot_guard",
+    "observe_applied",
 )
 """Fields added later that change what an action does: in the signature when not at their
 earlier value."""
@@ -94,6 +96,8 @@ class ResidualConfig:
         hold_rate_limit_per_nm: k_R [1/Nm]: the same limit sized to the move, R = k_R h (h the
             height of the move held, or of the step in its first period), at most
             ``hold_rate_limit`` when both are set; None = off, the default.
+        observe_applied: entry 17 of Eq. (RL2) is a_applied of the last control period (what
+            the shapers let through) instead of the agent's last action; off by default.
         level_scales: s of Eq. (RL1) per stiffness level (one value per level, each in (0, 1]),
             chosen by the measured level; () = ``residual_scale`` at every level, the default.
         residual_penalty: c_a of Eq. (RL3), the weight of -c_a a^2 in the agent's reward.
@@ -122,6 +126,7 @@ class ResidualConfig:
     hold_scale_per_nm: float | None = None
     hold_rate_limit: float | None = None
     hold_rate_limit_per_nm: float | None = None
+    observe_applied: bool = False
     residual_penalty: float = 0.0
     overshoot_penalty: float = 0.0
     switch_gate: bool = False
@@ -139,6 +144,8 @@ class ResidualConfig:
             raise ValueError(f"base must be one of {list(BASES)}, got {self.base!r}")
         if not isinstance(self.switch_gate, bool):
             raise ValueError(f"switch_gate must be True or False, got {self.switch_gate!r}")
+        if not isinstance(self.observe_applied, bool):
+            raise ValueError(f"observe_applied must be True or False, got {self.observe_applied!r}")
         if not isinstance(self.preview, bool):
             raise ValueError(f"preview must be True or False, got {self.preview!r}")
         if not (math.isfinite(self.residual_penalty) and self.residual_penalty >= 0.0):

@@ -186,7 +186,7 @@ class ResidualEngine:
         return features(
             self.obs,
             self.base_command,
-            self.previous_action,
+            self.applied.observed_previous(self.previous_action),
             self.params,
             self.layout,
             self.base,

@@ -16,6 +16,12 @@ from dvsa_gym.params import DVSAParams
 if TYPE_CHECKING:
     from agents.residual.config import ResidualConfig
 
+PREVIOUS_ACTION = "previous residual action"
+"""Entry 17 of Eq. (RL2): the agent's last action a."""
+APPLIED_FEATURE = "previous applied residual"
+"""Entry 17 with ``ResidualConfig.observe_applied``: a_applied of the last control period."""
+
+
 FEATURE_NAMES = (
     "torque_ref / 5 Nm",
     "preview(+1 ms) - torque_ref [Nm]",
@@ -34,7 +40,7 @@ FEATURE_NAMES = (
     "switch requested (0/1)",
     "switch progress",
     "base command u_base / tau_max",
-    "previous residual action",
+    PREVIOUS_ACTION,
     "base target - measured torque [Nm]",
     "base phase: unloading (0/1)",
     "base phase: switching (0/1)",
@@ -60,6 +66,8 @@ def feature_names(config: ResidualConfig) -> tuple[str, ...]:
         names = tuple(
             name + PREVIEW_OFF if 1 <= k <= NUM_PREVIEW else name for k, name in enumerate(names)
         )
+    if config.observe_applied:
+        names = tuple(APPLIED_FEATURE if name == PREVIOUS_ACTION else name for name in names)
     return (*names, LOWPASS_FEATURE) if config.residual_highpass > 0 else names
 
 

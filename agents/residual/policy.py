@@ -83,7 +83,7 @@ class ResidualPolicy:
             agent_obs = features(
                 obs,
                 u_base,
-                self._action,
+                self._applied.observed_previous(self._action),
                 self.params,
                 self.layout,
                 self.base,

@@ -75,6 +75,11 @@ class AppliedResidual:
         state["was_held"] = self.held.copy()
         return rho
 
+    def observed_previous(self, action: np.ndarray) -> np.ndarray:
+        """Entry 17 of Eq. (RL2) given the agent's last ``action`` (N,): that action, or with
+        ``observe_applied`` a_applied of the last control period (0 at an episode's start)."""
+        return self.value if self.config.observe_applied else action
+
     @property
     def observed_lowpass(self) -> np.ndarray | None:
         """m as the agent sees it (Eq. RL2's 26th entry), None with the high-pass off."""
