@@ -820,3 +820,35 @@ def test_observe_applied_shows_the_agent_the_residual_the_shapers_let_through():
     assert lagged > 0  # the rate limit held the applied residual back somewhere
     with pytest.raises(ValueError, match="observe_applied"):
         ResidualConfig(observe_applied=1)
+
+
+def test_a_rate_limited_observe_applied_model_scores_the_same_in_validation_and_evaluate(tmp_path):
+    """The deployed policy (``evaluate.py``) rebuilds a_applied and entry 17 as the training
+    engine does: a trained folder with the per-move rate limit and ``--observe-applied``, its
+    weights perturbed so that the residual is not zero, scores the same IAE both ways."""
+    import torch
+    from stable_baselines3 import PPO
+
+    from agents.evaluation import run_case
+    from agents.residual import model_actor
+    from agents.residual.policy import ResidualPolicy
+    from agents.residual.validation import FamilyValidator
+
+    out = tmp_path / "model"
+    flags = ["--base", "arc", "--hold-rate-limit-per-nm", "1e-3", "--observe-applied"]
+    assert train.main([*TINY, *flags, "--out", str(out), "--logdir", str(tmp_path / "r")]) == 0
+    model = PPO.load(out / "model.zip", device="cpu")
+    generator = torch.Generator().manual_seed(1)
+    with torch.no_grad():
+        for parameter in model.policy.parameters():  # a policy whose action follows its input
+            parameter += 0.3 * torch.randn(parameter.shape, generator=generator)
+    loaded = load_policy(out)
+    policy = ResidualPolicy(model, loaded.config, loaded.params)  # the perturbed weights
+    assert policy.config.observe_applied and policy.config.hold_rate_limit_per_nm == 1e-3
+    (case,) = _tiny_suite()[:1]
+    scores = FamilyValidator(policy.config, (case,)).run(model_actor(model))
+    result = run_case(case, {"residual": policy})
+    iae = [np.sum(np.abs(e.torque - e.torque_ref)[1:]) * 1e-4 for e in result.episodes["residual"]]
+    base = FamilyValidator(policy.config, (case,)).run_base()
+    assert scores.iae[case.family] != pytest.approx(base.iae[case.family], rel=1e-3)
+    assert scores.iae[case.family] == pytest.approx(np.mean(iae), rel=1e-6)
