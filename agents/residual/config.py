@@ -57,8 +57,8 @@ OPTIONAL_SIGNATURE_FIELDS = (
     "overshoot_guard",
     "observe_applied",
 )
-"""Fields added later that change what an action does: in the signature when not at their
-earlier value."""
+"""Fields added later that change what an action does or what an observation entry means: in
+the signature when not at their earlier value."""
 
 
 def json_value(value: Any) -> Any:
