@@ -35,6 +35,7 @@ from typing import Any
 
 from agents.residual.config import BASES
 from agents.residual.run import build_model, residual_config, run
+from agents.residual.validation import check_mean_target
 from dvsa_gym.scenarios import GENERATORS as SCENARIO_GENERATORS
 
 TRAINING_NONIDEALITIES = ("training", "envelope")
@@ -427,11 +428,10 @@ def parse_args(argv: list[str] | None = None) -> dict[str, Any]:
         parser.error(f"--learning-rate must be > 0, got {options['learning_rate']}")
     if options["selection"] not in ("families", "reward"):
         parser.error(f"--selection must be 'families' or 'reward', got {options['selection']!r}")
-    target = options["selection_mean_target"]
-    if isinstance(target, bool) or not (
-        isinstance(target, (int, float)) and math.isfinite(target) and 0.0 < target <= 1.0
-    ):
-        parser.error(f"--selection-mean-target must be in (0, 1], got {target!r}")
+    try:
+        check_mean_target(options["selection_mean_target"], "--selection-mean-target")
+    except ValueError as error:
+        parser.error(str(error))
     if options["validation_suite"] not in VALIDATION_SUITES:
         parser.error(
             f"--validation-suite must be one of {list(VALIDATION_SUITES)}, "

@@ -17,7 +17,7 @@ import numpy as np
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
 from agents import make_controller  # noqa: E402
-from agents.evaluation.runner import run_case  # noqa: E402
+from agents.evaluation.runner import CONTROL_PERIOD, run_case  # noqa: E402
 from agents.evaluation.suites import suite  # noqa: E402
 from agents.residual import load_policy  # noqa: E402
 
@@ -28,7 +28,8 @@ EDGES = (0.0, 0.002, 0.01, 0.05, np.inf)
 
 
 def split_iae(episode, control_period: float) -> np.ndarray:
-    """|tau - r| integrated (rectangle rule, as the IAE) in each window of :data:`EDGES`."""
+    """|tau - r| integrated in each window of :data:`EDGES` by the rectangle rule (as the training
+    engine's IAE; the evaluator's trapezoid differs by half a sample at each window's ends)."""
     r, t = episode.torque_ref, episode.time
     error = np.abs(episode.torque - r)
     moved = np.full(t.size, -np.inf)
@@ -49,7 +50,7 @@ def main() -> None:
     args = parser.parse_args()
     policies = {"arc": make_controller("arc"), **{m: load_policy(m) for m in args.models}}
     totals = {label: np.zeros(len(EDGES) - 1) for label in policies}
-    control_period = 1e-4
+    control_period = CONTROL_PERIOD
     for case in (c for c in suite(SUITE) if c.family in FAMILIES):
         result = run_case(case, policies, control_period)
         for label, episodes in result.episodes.items():

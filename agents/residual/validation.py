@@ -17,6 +17,7 @@ import dataclasses
 import math
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass
+from typing import Any
 
 import numpy as np
 
@@ -51,6 +52,14 @@ class FamilyScores:
         return float(np.average(list(self.iae.values()), weights=list(self.episodes.values())))
 
 
+def check_mean_target(value: Any, name: str = "mean_target") -> None:
+    """Raise ValueError, naming ``name``, unless ``value`` is a number in (0, 1] (Eq. RL5′'s m)."""
+    if isinstance(value, bool) or not (
+        isinstance(value, (int, float)) and math.isfinite(value) and 0.0 < value <= 1.0
+    ):
+        raise ValueError(f"{name} must be in (0, 1], got {value!r}")
+
+
 def selection_score(
     scores: FamilyScores,
     base: FamilyScores,
@@ -62,8 +71,7 @@ def selection_score(
     controller's (``best classical``); ``worst`` is S, the largest of the family ratios and
     ``best classical / mean_target`` (lower is better; ``mean_target`` = 1 is Eq. RL5 as
     first written, < 1 asks the mean for that much more than the families)."""
-    if not (math.isfinite(mean_target) and 0.0 < mean_target <= 1.0):
-        raise ValueError(f"mean_target must be in (0, 1], got {mean_target!r}")
+    check_mean_target(mean_target)
     ratios = {family: scores.iae[family] / base.iae[family] for family in base.iae}
     ratios["best classical"] = scores.mean_iae / min(c.mean_iae for c in classical.values())
     ratios["worst"] = max(max(ratios.values()), ratios["best classical"] / mean_target)
