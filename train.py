@@ -5,19 +5,21 @@
     python train.py --resume models/residual/checkpoint.zip
     python train.py --seeds 0 1 2 3 4 --ray               # five seeds on Ray (docs/distributed.md)
 
-The agent's action is added to the base controller's motor command (agents/residual/,
-Eq. RL1; the default base is ``arc``) and decided every ``--decision-period`` seconds; training
-covers the operating envelope (docs/envelope.md): seeded ``random-envelope`` scenarios, J and B
-drawn within ±40 % per episode, and the 64 envs split between ideal, realistic, noisier and
-undelayed sensors (``--nonidealities envelope``). ``--scenario random --nonidealities training
---base drc-i --validation-suite validation --timesteps 4000000 --eval-freq 1000000`` is the
-recipe of the earlier release. Every ``--eval-freq`` decisions the model is validated on the
-suite ``validation-envelope`` (the envelope's families on scenarios and seeds of their own, never
-the sealed ``test``), and the model with the lowest score S of Eq. (RL5) is kept; control
-metrics go to TensorBoard next to the reward. Every file is written atomically, and every
-model zip carries a record binding it to its task (docs/residual.md, "Model files"); Ctrl-C or
-SIGTERM leaves a loadable ``checkpoint.zip`` that ``--resume`` continues, and a failed or refused
-resume writes nothing.
+The agent's action is added to the base controller's motor command (agents/residual/, Eq. RL1;
+the default base is ``arc``) and decided every ``--decision-period`` seconds; training covers
+the operating envelope (docs/envelope.md): seeded ``random-envelope`` scenarios, J and B drawn
+within ±40 % per episode, and the 64 envs split between ideal, realistic, noisier and undelayed
+sensors (``--nonidealities envelope``). ``--scenario random --nonidealities training --base
+drc-i --validation-suite validation --timesteps 4000000 --eval-freq 1000000
+--hold-rate-limit-per-nm off --no-observe-applied --selection-mean-target 1
+--selection-overshoot-margin off`` is the recipe of the earlier release. Every ``--eval-freq``
+decisions the model is validated on the suite ``validation-envelope`` (the envelope's families
+on scenarios and seeds of their own, never the sealed ``test``), and the model ranked first by
+Eq. (RL5″) is kept (no step segment more than 1 pp over the base's overshoot, then the lowest S
+of Eq. RL5′); control metrics go to TensorBoard next to the reward. Every file is written
+atomically, and every model zip carries a record binding it to its task (docs/residual.md,
+"Model files"); Ctrl-C or SIGTERM leaves a loadable ``checkpoint.zip`` that ``--resume``
+continues, and a failed or refused resume writes nothing.
 
 Resuming trusts the file: ``--resume`` loads the checkpoint with stable-baselines3's full
 loader, which unpickles its ``data`` entry and can run code from it. Resume only checkpoints you
@@ -35,7 +37,7 @@ from typing import Any
 
 from agents.residual.config import BASES
 from agents.residual.run import build_model, residual_config, run
-from agents.residual.validation import check_mean_target
+from agents.residual.validation import check_mean_target, check_overshoot_margin
 from dvsa_gym.scenarios import GENERATORS as SCENARIO_GENERATORS
 
 TRAINING_NONIDEALITIES = ("training", "envelope")
@@ -60,8 +62,8 @@ DEFAULTS: dict[str, Any] = {
     "hold_scale": None,
     "hold_scale_per_nm": None,
     "hold_rate_limit": None,
-    "hold_rate_limit_per_nm": None,
-    "observe_applied": False,
+    "hold_rate_limit_per_nm": 1e-4,
+    "observe_applied": True,
     "residual_penalty": 0.02,
     "overshoot_penalty": 0.0,
     "switch_gate": False,
@@ -84,9 +86,15 @@ DEFAULTS: dict[str, Any] = {
     "log_std_init": -2.0,
     "lr_schedule": "constant",
     "selection": "families",
-    "selection_mean_target": 1.0,
+    "selection_mean_target": 0.8,
+    "selection_overshoot_margin": 1.0,
     "validation_suite": "validation-envelope",
 }
+PURE_RL_DEFAULTS: dict[str, Any] = {"hold_rate_limit_per_nm": None, "observe_applied": False}
+"""With ``--base none`` these options default to off (each can still be given): the residual is
+then the whole command, and a rate limit sized for a correction of ``arc``'s would freeze it."""
+OFF = "off"
+"""The value that turns an option with a default off (``--hold-rate-limit-per-nm off``)."""
 
 
 def _number(kind: type, minimum: float, strict: bool = False):
@@ -112,6 +120,17 @@ POSITIVE_INT = _number(int, 1)
 NON_NEGATIVE_INT = _number(int, 0)
 POSITIVE_FLOAT = _number(float, 0.0, strict=True)
 NON_NEGATIVE_FLOAT = _number(float, 0.0)
+
+
+def _or_off(parse):
+    """An argparse type: ``parse``, or :data:`OFF` (the option's value becomes None)."""
+
+    def parse_or_off(text: str):
+        return OFF if text == OFF else parse(text)
+
+    return parse_or_off
+
+
 RESUME_HELP = (
     "continue training from a checkpoint or model .zip; the run's task and options carry over "
     "(a task flag that differs is refused unless --override-config). Resuming TRUSTS THE FILE: "
@@ -220,10 +239,11 @@ def parse_args(argv: list[str] | None = None) -> dict[str, Any]:
     )
     add(
         "--hold-rate-limit-per-nm",
-        type=POSITIVE_FLOAT,
+        type=_or_off(POSITIVE_FLOAT),
         metavar="K",
         help="the same limit sized to the move: R = K h for a move of h Nm (at most "
-        "--hold-rate-limit when both are given) (default: off)",
+        "--hold-rate-limit when both are given); 'off' turns it off (default "
+        f"{DEFAULTS['hold_rate_limit_per_nm']}; off with --base none)",
     )
     add(
         "--observe-applied",
@@ -231,7 +251,7 @@ def parse_args(argv: list[str] | None = None) -> dict[str, Any]:
         help="show the agent the residual applied in the last period (after the shapers) "
         "instead of its last action, entry 17 of Eq. RL2 (default "
         + ("on" if DEFAULTS["observe_applied"] else "off")
-        + ")",
+        + "; off with --base none)",
     )
     add(
         "--residual-penalty",
@@ -365,6 +385,15 @@ def parse_args(argv: list[str] | None = None) -> dict[str, Any]:
         f"{DEFAULTS['selection_mean_target']})",
     )
     add(
+        "--selection-overshoot-margin",
+        type=_or_off(float),
+        metavar="PP",
+        help="'--selection families' ranks every model whose worst step segment of the "
+        "validation suite overshoots the base's by more than PP percentage points after every "
+        "model that does not (issue 14's check; docs/residual.md, Eq. RL5″); 'off' ranks by S "
+        f"alone (default {DEFAULTS['selection_overshoot_margin']})",
+    )
+    add(
         "--validation-suite",
         choices=list(VALIDATION_SUITES),
         help="the suite '--selection families' scores on: 'validation', the benchmark's "
@@ -388,6 +417,9 @@ def parse_args(argv: list[str] | None = None) -> dict[str, Any]:
         options.update(from_file)
         given |= set(from_file)
     options.update({k: v for k, v in args.items() if v is not None and k in DEFAULTS})
+    if options["base"] == "none":
+        options.update({k: v for k, v in PURE_RL_DEFAULTS.items() if k not in given})
+    options.update({k: None for k, v in options.items() if v == OFF})
     options["resume"] = args.get("resume")
     options["override_config"] = bool(args.get("override_config"))
     options["given"] = sorted(given)
@@ -430,6 +462,11 @@ def parse_args(argv: list[str] | None = None) -> dict[str, Any]:
         parser.error(f"--selection must be 'families' or 'reward', got {options['selection']!r}")
     try:
         check_mean_target(options["selection_mean_target"], "--selection-mean-target")
+    except ValueError as error:
+        parser.error(str(error))
+    try:
+        margin = options["selection_overshoot_margin"]
+        check_overshoot_margin(margin, "--selection-overshoot-margin")
     except ValueError as error:
         parser.error(str(error))
     if options["validation_suite"] not in VALIDATION_SUITES:

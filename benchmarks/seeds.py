@@ -207,7 +207,7 @@ def write_docs(table: dict, paths: dict, base: str, label: str | None = None) ->
         atomic_write(docs / curves, lambda t: shutil.copyfile(paths["curves"], t))
         section += (
             "\nLearning curves (every validation of every seed; the kept model is each seed's "
-            f"lowest S):\n\n![learning curves, base {base}]({curves})\n"
+            f"first by the key of Eq. RL5″):\n\n![learning curves, base {base}]({curves})\n"
         )
     atomic_write_text(docs / "results" / f"seeds-{name}.md", section)
     page = docs / "results.md"

@@ -705,6 +705,55 @@ def test_family_validator_scores_what_evaluate_scores():
     assert scores.terminated == 0 and scores.refused_switches == 0
 
 
+def test_family_validator_measures_the_step_overshoot_that_evaluate_measures():
+    """Eq. (RL5″) reads issue 14's overshoot check off the validation rollouts: the same
+    segments (E10) and the same overshoot (E8) as the evaluator's metrics, step by step."""
+    from agents import make_controller
+    from agents.evaluation import run_case
+    from agents.evaluation.metrics import episode_metrics
+    from agents.residual.validation import FamilyValidator
+    from dvsa_gym.params import DVSAParams
+
+    suite = _tiny_suite()
+    scores = FamilyValidator(ResidualConfig(base="drc-i"), suite, overshoot=True).run_base()
+    limit = DVSAParams().motor_torque_limit
+    expected = []
+    for case in suite:
+        result = run_case(case, {"drc-i": make_controller("drc-i")})
+        for episode in result.episodes["drc-i"]:
+            metrics = episode_metrics(episode, result.scenario, limit)
+            expected += [s["overshoot_pct"] for s in metrics["segments"] if s["kind"] == "step"]
+    assert len(expected) == 3 and max(expected) > 0.0  # one step per episode, some overshoot
+    # to the float32 cast of the evaluator's motor action, as the IAE above
+    np.testing.assert_allclose(scores.step_overshoot_pct, expected, rtol=1e-6, atol=1e-9)
+    plain = FamilyValidator(ResidualConfig(base="drc-i"), suite).run_base()
+    assert plain.step_overshoot_pct is None and plain.iae == scores.iae  # recording is passive
+
+
+def test_selection_key_ranks_models_over_the_overshoot_margin_after_all_within_it():
+    from agents.residual.validation import selection_key
+
+    def record(worst: float, excess: float | None, margin: float | None = 1.0) -> dict:
+        out = {"ratios": {"worst": worst}}
+        if margin is not None:
+            out.update(overshoot_margin_pp=margin, overshoot_excess_pp=excess)
+        return out
+
+    within, better_but_over = record(1.05, 0.8), record(0.90, 1.2)
+    assert selection_key(within) < selection_key(better_but_over)  # Eq. (RL5″)
+    assert selection_key(record(0.95, 0.9)) < selection_key(within)  # within: S decides
+    assert selection_key(record(0.80, 3.0)) > selection_key(record(1.20, 2.0))  # over: excess
+    assert selection_key(record(0.90, None)) > selection_key(record(1.5, 9.0))  # unmeasured
+    assert selection_key(record(0.9, None, margin=None)) == (False, 0.9)  # Eq. (RL5)
+
+
+@pytest.mark.parametrize("value", ["-1", "nan", "inf"])
+def test_train_refuses_a_negative_or_non_finite_overshoot_margin(value, capsys):
+    with pytest.raises(SystemExit):
+        train.parse_args(["--selection-overshoot-margin", value])
+    assert "--selection-overshoot-margin" in capsys.readouterr().err
+
+
 def test_family_validator_scores_what_evaluate_scores_with_arc_on_the_envelope_presets():
     """The envelope's selection suite runs ``arc`` (its observer gain depends on the sensors)
     under the envelope's presets: random +/-40 % plants, ideal and 3x-noise sensors."""
@@ -762,13 +811,46 @@ def test_family_selection_keeps_the_model_with_the_lowest_worst_family_ratio(tmp
         "step": 1.0,
         "randomized": 1.0,
     }
-    assert kept.is_file() and selection.best_ratio == selection.best["ratios"]["worst"] >= 1.0
-    first = selection.best_ratio
+    worst = selection.best["ratios"]["worst"]
+    assert kept.is_file() and selection.best_key == (False, worst) and worst >= 1.0
+    first = selection.best_key
     kept.unlink()
     with torch.no_grad():
         model.policy.action_net.bias.fill_(1.0)  # a full positive residual: far worse
     selection.on_step()
-    assert selection.best_ratio == first and not kept.exists()
+    assert selection.best_key == first and not kept.exists()
+
+
+def test_family_selection_with_an_overshoot_margin_records_and_ranks_by_the_excess(tmp_path):
+    import torch
+    from stable_baselines3.common.logger import configure
+
+    from agents.residual.training import FamilySelection
+    from agents.residual.validation import FamilyValidator
+
+    env = ResidualVecEnv(ResidualConfig(random_duration=0.01), 2, seed=0)
+    model = train.build_model(train.parse_args(["--n-envs", "2"]), env, tensorboard_log=None)
+    model.set_logger(configure(None, []))
+    kept = tmp_path / "model.zip"
+    validator = FamilyValidator(env.engine.config, _tiny_suite(), overshoot=True)
+    with pytest.raises(ValueError, match="overshoot=True"):
+        FamilySelection(
+            FamilyValidator(env.engine.config, _tiny_suite()),
+            kept,
+            None,
+            None,
+            overshoot_margin=1.0,
+        )
+    selection = FamilySelection(validator, kept, overshoot_margin=1.0)
+    selection.init_callback(model)
+    selection.on_step()  # the untrained policy is the base: no excess, within the margin
+    assert selection.best["overshoot_excess_pp"] == 0.0
+    assert selection.best["overshoot_margin_pp"] == 1.0 and selection.best_key[0] is False
+    kept.unlink()
+    with torch.no_grad():
+        model.policy.action_net.bias.fill_(1.0)  # a full positive residual: overshoots
+    selection.on_step()
+    assert not kept.exists() and selection.best["overshoot_excess_pp"] == 0.0
 
 
 def test_a_mean_target_below_one_holds_the_mean_to_that_fraction_of_the_best_classical():
@@ -852,3 +934,23 @@ def test_a_rate_limited_observe_applied_model_scores_the_same_in_validation_and_
     base = FamilyValidator(policy.config, (case,)).run_base()
     assert scores.iae[case.family] != pytest.approx(base.iae[case.family], rel=1e-3)
     assert scores.iae[case.family] == pytest.approx(np.mean(iae), rel=1e-6)
+
+
+def test_train_defaults_are_the_adopted_recipe_and_pure_rl_drops_its_shapers():
+    """train.py's defaults (docs/envelope.md, "The adopted recipe"): the residual's change
+    limited per Nm of the move, the agent told what was applied, and selection by Eq. (RL5″)
+    with m = 0.8 and a 1 pp overshoot margin. ``--base none`` has no base to correct, so the
+    rate limit and the applied-residual entry are off unless given; 'off' turns either off."""
+    options = train.parse_args([])
+    assert options["hold_rate_limit_per_nm"] == 1e-4 and options["observe_applied"] is True
+    assert options["selection_mean_target"] == 0.8
+    assert options["selection_overshoot_margin"] == 1.0
+    pure = train.parse_args(["--base", "none"])
+    assert pure["hold_rate_limit_per_nm"] is None and pure["observe_applied"] is False
+    assert pure["selection_overshoot_margin"] == 1.0  # selection is the same protocol
+    asked = train.parse_args(["--base", "none", "--hold-rate-limit-per-nm", "2e-4"])
+    assert asked["hold_rate_limit_per_nm"] == 2e-4
+    off = train.parse_args(
+        ["--hold-rate-limit-per-nm", "off", "--selection-overshoot-margin", "off"]
+    )
+    assert off["hold_rate_limit_per_nm"] is None and off["selection_overshoot_margin"] is None

@@ -125,3 +125,19 @@ def test_learning_curves_are_read_from_tensorboard_and_plotted_per_seed(tmp_path
     assert not plot_curves({"seeds": [{"seed": 0, "curve": []}]}, path) and not path.exists()
     assert plot_curves({"seeds": [{"seed": 0, "curve": curve}]}, path)
     assert path.stat().st_size > 0
+
+
+def test_the_chosen_seed_is_ranked_by_the_key_its_runs_selected_with():
+    from agents.residual.seeds import chosen_by_validation
+
+    def seed(s: int, worst: float, excess: float | None = None) -> dict:
+        selected = {"decisions": 1, "ratios": {"worst": worst}}
+        if excess is not None:
+            selected.update(overshoot_margin_pp=1.0, overshoot_excess_pp=excess)
+        return {"seed": s, "status": "finished", "selected": selected}
+
+    assert chosen_by_validation([seed(0, 1.0), seed(1, 0.9)]) == 1  # Eq. (RL5): lowest S
+    # Eq. (RL5″): the seed within the overshoot margin wins over a lower S beyond it
+    assert chosen_by_validation([seed(0, 1.0, excess=0.5), seed(1, 0.9, excess=1.5)]) == 0
+    failed = {"seed": 2, "status": "failed", "selected": None}
+    assert chosen_by_validation([failed]) is None

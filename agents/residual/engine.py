@@ -7,7 +7,7 @@ and the validator all drive it.
 from __future__ import annotations
 
 import math
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
 from typing import Any
 
 import numpy as np
@@ -140,6 +140,9 @@ class ResidualEngine:
         self._moves = fresh_moves(num_envs)
         """The move tracker of Eq. (RL6) on the true reference, per row."""
         self._overshoot = np.zeros(num_envs)
+        self.recorder: Callable[[np.ndarray, np.ndarray], None] | None = None
+        """If set, called after every control period with the truth (``Task.truth`` rows) and
+        the true stiffness level (N,) (:class:`agents.residual.validation.StepTrace`)."""
 
     @staticmethod
     def _zero_stats(n: int) -> dict[str, np.ndarray]:
@@ -235,6 +238,8 @@ class ResidualEngine:
             reward, term, trunc = task.step_observe(
                 u / p.motor_torque_limit, self.base_level, self._rngs, obs, truth
             )
+            if self.recorder is not None:
+                self.recorder(truth, sim.level)
             if cfg.overshoot_penalty > 0.0:
                 moves = self._moves
                 overshoot_cost(

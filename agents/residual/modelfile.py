@@ -49,7 +49,7 @@ FORMAT = 2
 RECORD_ENTRY = "dvsa_gym.json"
 WEIGHTS_ENTRY = "policy.pth"
 ROLES = {
-    "selected": "kept by Eq. (RL5) on its validation suite",
+    "selected": "kept by model selection (Eq. RL5, RL5′ or RL5″) on its validation suite",
     "best-reward": "kept for the best mean reward on the validation episodes",
     "last": "the last weights of the run, not validated",
     "checkpoint": "a checkpoint to resume",

@@ -121,7 +121,11 @@ TASK_OPTIONS = (
     "nonidealities",
 )
 """train.py's options that are fields of the :class:`ResidualConfig` (the task)."""
-OPTIONS_BEFORE_THEY_EXISTED = {"validation_suite": "validation", "selection_mean_target": 1.0}
+OPTIONS_BEFORE_THEY_EXISTED = {
+    "validation_suite": "validation",
+    "selection_mean_target": 1.0,
+    "selection_overshoot_margin": None,
+}
 """The value an option had, in effect, in run folders written before it was an option: such a
 folder is read, and resumed, as what it was (its kept model's S was computed on ``validation``)."""
 
@@ -417,8 +421,11 @@ def run(options: dict[str, Any], command: str) -> int:
         previous_best = kept["selected"] if kept and kept["role"] == "selected" else None
         reference = options.get("validation_reference")
         cases = suite(validation_suite_of(options))
+        margin = options.get(
+            "selection_overshoot_margin", OPTIONS_BEFORE_THEY_EXISTED["selection_overshoot_margin"]
+        )
         selection = FamilySelection(
-            FamilyValidator(config, cases),
+            FamilyValidator(config, cases, overshoot=margin is not None),
             out / MODEL_FILE,
             previous_best,
             out / "evaluated",
@@ -433,6 +440,7 @@ def run(options: dict[str, Any], command: str) -> int:
                     "selection_mean_target", OPTIONS_BEFORE_THEY_EXISTED["selection_mean_target"]
                 )
             ),
+            overshoot_margin=None if margin is None else float(margin),
         )
     eval_callback = ControlEvalCallback(
         eval_env,

@@ -250,10 +250,14 @@ def _overshoot_excess(
 
 
 def chosen_by_validation(results: Sequence[Mapping[str, Any]]) -> int | None:
-    """The seed whose kept model has the lowest selection score S (Eq. RL5, the ``validation``
-    suite), among finished seeds; None when no seed was selected on the families."""
+    """The seed whose kept model ranks first by the key of its own selection (Eq. RL5″,
+    :func:`agents.residual.validation.selection_key`: S, and the overshoot check where the run
+    used it; the validation suite), among finished seeds; None when no seed was selected on the
+    families."""
+    from agents.residual.validation import selection_key
+
     scored = [
-        (r["selected"]["ratios"]["worst"], r["seed"])
+        (selection_key(r["selected"]), r["seed"])
         for r in results
         if r.get("status") == "finished"
         and isinstance(r.get("selected"), dict)
@@ -405,7 +409,12 @@ def markdown(table: Mapping[str, Any]) -> str:
             f"| {_fmt(s.get('overshoot_excess_pp'), 2)} | {s.get('counts', '—')} "
             f"| {_fmt(s.get('meets_base_checks'))} |"
         )
-    lines += ["", f"Chosen by validation (lowest S): seed {_fmt(table['chosen_seed'])}.", ""]
+    chosen = _fmt(table["chosen_seed"])
+    lines += [
+        "",
+        f"Chosen by validation (the key of Eq. RL5″, S where unchecked): seed {chosen}.",
+        "",
+    ]
     return "\n".join(lines)
 
 

@@ -15,7 +15,14 @@ from agents.residual.config import ResidualConfig
 from agents.residual.engine import CONTROL_METRICS_KEY
 from agents.residual.modelfile import save_model
 from agents.residual.policy import model_actor
-from agents.residual.validation import FamilyScores, FamilyValidator, selection_score
+from agents.residual.validation import (
+    FamilyScores,
+    FamilyValidator,
+    check_overshoot_margin,
+    overshoot_excess,
+    selection_key,
+    selection_score,
+)
 
 Save = Callable[..., Any]
 """``save(model, path, role, selected=None)``: :meth:`agents.residual.folder.RunFolder.save`,
@@ -164,6 +171,11 @@ class FamilySelection(BaseCallback):
             validation.
         mean_target: the ``mean_target`` of
             :func:`agents.residual.validation.selection_score` (``--selection-mean-target``).
+        overshoot_margin: if given [percentage points], rank the models by Eq. (RL5″)
+            (:func:`agents.residual.validation.selection_key`, ``--selection-overshoot-margin``):
+            a model with a step segment of the suite that overshoots the base's by more than
+            this ranks after every model without one. The validator must measure the overshoot
+            (``FamilyValidator(..., overshoot=True)``).
     """
 
     def __init__(
@@ -175,9 +187,14 @@ class FamilySelection(BaseCallback):
         save: Save | None = None,
         classical: dict[str, FamilyScores] | None = None,
         mean_target: float = 1.0,
+        overshoot_margin: float | None = None,
     ) -> None:
         super().__init__()
+        check_overshoot_margin(overshoot_margin)
+        if overshoot_margin is not None and not validator.overshoot:
+            raise ValueError("overshoot_margin needs a FamilyValidator with overshoot=True")
         self.mean_target = float(mean_target)
+        self.overshoot_margin = None if overshoot_margin is None else float(overshoot_margin)
         self.save = saver(validator.config) if save is None else save
         self.validator = validator
         self.path = Path(path)
@@ -188,25 +205,45 @@ class FamilySelection(BaseCallback):
             self.base = self.classical[validator.base_name]
         self.best = best
         """Decisions and ratios of the kept model."""
-        self.best_ratio = np.inf if best is None else float(best["ratios"]["worst"])
+        self.best_key = (True, np.inf) if best is None else self._key(best)
+
+    def _key(self, record: dict[str, Any]) -> tuple[bool, float]:
+        """Eq. (RL5″) of a record under this run's margin (a record kept without the overshoot
+        check, from before it was turned on, counts as over the margin)."""
+        if self.overshoot_margin is None:
+            return selection_key({"ratios": record["ratios"]})
+        return selection_key(
+            {
+                "ratios": record["ratios"],
+                "overshoot_margin_pp": self.overshoot_margin,
+                "overshoot_excess_pp": record.get("overshoot_excess_pp"),
+            }
+        )
 
     def _on_step(self) -> bool:
         if not self.classical:  # the references, once: every classical controller alone
             run = self.validator.run_controller
             self.classical = {name: run(name) for name in CONTROLLER_NAMES}
             self.base = self.classical[self.validator.base_name]
+        if self.overshoot_margin is not None and self.base.step_overshoot_pct is None:
+            self.base = self.validator.run_base()  # a reference file from before the check
         scores = self.validator.run(model_actor(self.model))
         ratios = selection_score(scores, self.base, self.classical, self.mean_target)
         for name, ratio in ratios.items():
             self.logger.record(f"validation/{name.replace(' ', '_')}_iae_ratio", ratio)
         self.logger.record("validation/refused_switches", scores.refused_switches)
         self.logger.record("validation/limit_violations", scores.terminated)
+        record: dict[str, Any] = {"decisions": int(self.num_timesteps), "ratios": ratios}
+        if self.overshoot_margin is not None:
+            excess = overshoot_excess(scores, self.base)
+            self.logger.record("validation/overshoot_excess_pp", excess)
+            record.update(overshoot_margin_pp=self.overshoot_margin, overshoot_excess_pp=excess)
         if self.keep_dir is not None:
             self.keep_dir.mkdir(parents=True, exist_ok=True)
-            record = {"decisions": int(self.num_timesteps), "ratios": ratios}
             self.save(self.model, self.keep_dir / f"{self.num_timesteps}.zip", "evaluated", record)
-        if ratios["worst"] < self.best_ratio:
-            self.best_ratio = ratios["worst"]
-            self.best = {"decisions": int(self.num_timesteps), "ratios": ratios}
+        key = self._key(record)
+        if key < self.best_key:
+            self.best_key = key
+            self.best = record
             self.save(self.model, self.path, "selected", self.best)
         return True

@@ -22,9 +22,13 @@ from typing import Any
 import numpy as np
 
 from agents.evaluation.cases import resolve_scenario
+from agents.evaluation.metrics import STEP_KINDS, split_segments, step_response
 from agents.evaluation.suites import NOMINAL, EvalCase, validation
 from agents.residual.config import ResidualConfig, yardstick_base
-from agents.residual.engine import CONTROL_METRICS_KEY, ResidualEngine
+from agents.residual.engine import CONTROL_METRICS_KEY, REFERENCE_ROW, TORQUE_ROW, ResidualEngine
+from dvsa_gym.task import TRUTH_KEYS
+
+TIME_ROW = TRUTH_KEYS.index("time_s")
 
 Actor = Callable[[np.ndarray], np.ndarray]
 """Agent observation (N, d) -> residual action (N,)."""
@@ -39,12 +43,16 @@ class FamilyScores:
         episodes: family -> number of episodes.
         refused_switches: total stiffness requests refused under load.
         terminated: episodes ended at the deflection limit.
+        step_overshoot_pct: the overshoot [%] of every step segment of the suite (Eq. E8 of
+            docs/metrics.md), in the validator's row order; None unless the validator measured
+            it (``FamilyValidator(..., overshoot=True)``).
     """
 
     iae: dict[str, float]
     episodes: dict[str, int]
     refused_switches: int
     terminated: int
+    step_overshoot_pct: list[float] | None = None
 
     @property
     def mean_iae(self) -> float:
@@ -58,6 +66,45 @@ def check_mean_target(value: Any, name: str = "mean_target") -> None:
         isinstance(value, (int, float)) and math.isfinite(value) and 0.0 < value <= 1.0
     ):
         raise ValueError(f"{name} must be in (0, 1], got {value!r}")
+
+
+def check_overshoot_margin(value: Any, name: str = "overshoot_margin") -> None:
+    """Raise ValueError, naming ``name``, unless ``value`` is None or a finite number >= 0 (the
+    margin of Eq. RL5″ [percentage points])."""
+    if value is None:
+        return
+    if isinstance(value, bool) or not (
+        isinstance(value, (int, float)) and math.isfinite(value) and value >= 0.0
+    ):
+        raise ValueError(f"{name} must be a number >= 0 [percentage points], got {value!r}")
+
+
+def overshoot_excess(scores: FamilyScores, base: FamilyScores) -> float:
+    """The largest overshoot minus the base's on the same step segment [percentage points]
+    (issue 14's overshoot check, on the validation suite); -inf without step segments."""
+    mine, theirs = scores.step_overshoot_pct, base.step_overshoot_pct
+    if mine is None or theirs is None:
+        raise ValueError("overshoot_excess needs scores measured with overshoot=True")
+    if len(mine) != len(theirs):
+        raise ValueError(f"{len(mine)} step segments against the base's {len(theirs)}")
+    return max((a - b for a, b in zip(mine, theirs, strict=True)), default=-math.inf)
+
+
+def selection_key(record: dict[str, Any]) -> tuple[bool, float]:
+    """Eq. (RL5″): how model selection ranks a validated model's ``record`` (its ``ratios`` of
+    :func:`selection_score`, and, when selection checks the overshoot, ``overshoot_margin_pp``
+    and ``overshoot_excess_pp``); lower is better. Without a margin the key is S. With one, a
+    model whose worst step segment overshoots the base's by more than the margin ranks after
+    every model that does not, and among such models the smaller excess ranks first."""
+    worst = float(record["ratios"]["worst"])
+    margin = record.get("overshoot_margin_pp")
+    if margin is None:
+        return (False, worst)
+    excess = record.get("overshoot_excess_pp")
+    excess = math.inf if excess is None else float(excess)
+    if excess > float(margin):
+        return (True, excess)
+    return (False, worst)
 
 
 def selection_score(
@@ -86,9 +133,17 @@ class FamilyValidator:
             under the agent, as in training.
         cases: nominal-plant cases (the controller's model is the plant's nominal one in every
             benchmark case); default :func:`agents.evaluation.suites.validation`.
+        overshoot: also measure the overshoot of every step segment
+            (:attr:`FamilyScores.step_overshoot_pct`), from the true torque of every control
+            period (:class:`StepTrace`).
     """
 
-    def __init__(self, config: ResidualConfig, cases: Sequence[EvalCase] | None = None) -> None:
+    def __init__(
+        self,
+        config: ResidualConfig,
+        cases: Sequence[EvalCase] | None = None,
+        overshoot: bool = False,
+    ) -> None:
         cases = tuple(validation() if cases is None else cases)
         if not cases:
             raise ValueError("FamilyValidator needs at least one case")
@@ -103,6 +158,7 @@ class FamilyValidator:
             rows += [(case.family, case.scenario, seed) for seed in case.seeds]
         self.config = config
         self.cases = cases
+        self.overshoot = overshoot
         self.families = self.families_of(cases)
         self._groups = []
         for (nonidealities, _), rows in groups.items():
@@ -124,25 +180,36 @@ class FamilyValidator:
         """Every case once with ``actor`` choosing the residual (a zero actor gives the base)."""
         iae: dict[str, list[float]] = {family: [] for family in self.families}
         refused = terminated = 0
+        overshoots: list[float] | None = [] if self.overshoot else None
         for engine, families in self._groups:
             n = engine.num_envs
             first = np.full(n, np.nan)
+            steps = np.zeros(n, dtype=np.int64)
             obs = engine.reset()
-            while np.isnan(first).any():
-                obs, _, term, _, infos = engine.step(actor(obs))
-                for i, info in enumerate(infos):
-                    if CONTROL_METRICS_KEY in info and np.isnan(first[i]):
-                        metrics = info[CONTROL_METRICS_KEY]
-                        first[i] = metrics["iae"]
-                        refused += int(metrics["refused_switches"])
-                        terminated += int(term[i])
+            trace = StepTrace(engine) if overshoots is not None else None
+            engine.recorder = None if trace is None else trace.record
+            try:
+                while np.isnan(first).any():
+                    obs, _, term, _, infos = engine.step(actor(obs))
+                    for i, info in enumerate(infos):
+                        if CONTROL_METRICS_KEY in info and np.isnan(first[i]):
+                            metrics = info[CONTROL_METRICS_KEY]
+                            first[i] = metrics["iae"]
+                            steps[i] = int(metrics["steps"])
+                            refused += int(metrics["refused_switches"])
+                            terminated += int(term[i])
+            finally:
+                engine.recorder = None
             for family, value in zip(families, first, strict=True):
                 iae[str(family)].append(float(value))
+            if trace is not None:
+                overshoots += trace.step_overshoots(steps)
         return FamilyScores(
             iae={family: float(np.mean(values)) for family, values in iae.items()},
             episodes={family: len(values) for family, values in iae.items()},
             refused_switches=refused,
             terminated=terminated,
+            step_overshoot_pct=overshoots,
         )
 
     @property
@@ -155,13 +222,57 @@ class FamilyValidator:
         """The classical controller ``name`` alone on the suite (a zero residual over it)."""
         if name == self.config.base:
             return self.run(zero_actor)
-        return FamilyValidator(dataclasses.replace(self.config, base=name), self.cases).run(
-            zero_actor
-        )
+        other = dataclasses.replace(self.config, base=name)
+        return FamilyValidator(other, self.cases, self.overshoot).run(zero_actor)
 
     def run_base(self) -> FamilyScores:
         """:attr:`base_name` alone on the suite."""
         return self.run_controller(self.base_name)
+
+
+class StepTrace:
+    """The true torque, reference and stiffness level of every row of one validation rollout,
+    per control period from the reset on (the samples the evaluator's ``Episode`` holds), for
+    the step segments' overshoot (Eq. E8, with the evaluator's own segment split, E10).
+
+    Args:
+        engine: a freshly reset engine; record with ``engine.recorder = trace.record``.
+    """
+
+    def __init__(self, engine: ResidualEngine) -> None:
+        self._engine = engine
+        truth = engine.task.truth()
+        self._rows: list[tuple[np.ndarray, ...]] = []
+        self.record(truth, engine.task.sim.level)
+
+    def record(self, truth: np.ndarray, level: np.ndarray) -> None:
+        """One sample of every row (the engine's ``recorder``)."""
+        self._rows.append(
+            (
+                truth[TIME_ROW].copy(),
+                truth[TORQUE_ROW].copy(),
+                truth[REFERENCE_ROW].copy(),
+                np.asarray(level).copy(),
+            )
+        )
+
+    def step_overshoots(self, steps: np.ndarray) -> list[float]:
+        """The overshoot [%] of every step segment of each row's first episode, which lasted
+        ``steps`` (N,) control periods, row by row, segments in time order."""
+        time, torque, reference, level = (np.stack(c) for c in zip(*self._rows, strict=True))
+        out: list[float] = []
+        for i, count in enumerate(np.asarray(steps).tolist()):
+            k = int(count) + 1  # the reset's sample and one per control period
+            if k > time.shape[0]:
+                raise ValueError(f"row {i}: {count} periods, {time.shape[0] - 1} recorded")
+            t, tau, r = time[:k, i], torque[:k, i], reference[:k, i]
+            scenario = self._engine.task.scenario_of(i)
+            for s in split_segments(t, r, level[:k, i], scenario):
+                if s["kind"] in STEP_KINDS:
+                    lo, hi = s["start"], s["stop"]
+                    response = step_response(t[lo:hi], tau[lo:hi], s["r_before"], s["r_after"])
+                    out.append(float(response["overshoot_pct"]))
+        return out
 
 
 def zero_actor(obs: np.ndarray) -> np.ndarray:
@@ -199,7 +310,7 @@ def classical_scores(
                     f"({sorted(found.iae)} for {name!r}), not the suite's {sorted(families)}"
                 )
         return scores
-    validator = FamilyValidator(config, cases)
+    validator = FamilyValidator(config, cases, overshoot=True)
     scores = {name: validator.run_controller(name) for name in names}
     if path is not None:
         write_json(path, {name: dataclasses.asdict(s) for name, s in scores.items()})
