@@ -48,6 +48,7 @@ from agents.residual.validation import (  # noqa: E402
     check_overshoot_margin,
     classical_scores,
     overshoot_excess,
+    overshoot_excesses,
     selection_key,
     selection_score,
 )
@@ -73,10 +74,7 @@ def reselect_seed(folder: Path, margin: float, mean_target: float, reference: Pa
             "ratios": ratios,
             "overshoot_margin_pp": margin,
             "overshoot_excess_pp": overshoot_excess(scores, base),
-            "over_margin": sum(
-                a - b > margin
-                for a, b in zip(scores.step_overshoot_pct, base.step_overshoot_pct, strict=True)
-            ),
+            "over_margin": sum(x > margin for x in overshoot_excesses(scores, base)),
             "logged_worst": logged.get("worst"),
         }
         rows.append(record)

@@ -725,7 +725,9 @@ def test_family_validator_measures_the_step_overshoot_that_evaluate_measures():
             expected += [s["overshoot_pct"] for s in metrics["segments"] if s["kind"] == "step"]
     assert len(expected) == 3 and max(expected) > 0.0  # one step per episode, some overshoot
     # to the float32 cast of the evaluator's motor action, as the IAE above
-    np.testing.assert_allclose(scores.step_overshoot_pct, expected, rtol=1e-6, atol=1e-9)
+    measured = [x for episode in scores.step_overshoot_pct for x in episode]
+    assert [len(episode) for episode in scores.step_overshoot_pct] == [1, 1, 1]
+    np.testing.assert_allclose(measured, expected, rtol=1e-6, atol=1e-9)
     plain = FamilyValidator(ResidualConfig(base="drc-i"), suite).run_base()
     assert plain.step_overshoot_pct is None and plain.iae == scores.iae  # recording is passive
 
@@ -745,6 +747,20 @@ def test_selection_key_ranks_models_over_the_overshoot_margin_after_all_within_i
     assert selection_key(record(0.80, 3.0)) > selection_key(record(1.20, 2.0))  # over: excess
     assert selection_key(record(0.90, None)) > selection_key(record(1.5, 9.0))  # unmeasured
     assert selection_key(record(0.9, None, margin=None)) == (False, 0.9)  # Eq. (RL5)
+
+
+def test_the_overshoot_excess_compares_each_episode_over_the_segments_both_have():
+    from agents.residual.validation import FamilyScores, overshoot_excess
+
+    def scores(overshoots: list[list[float]]) -> FamilyScores:
+        return FamilyScores({"step": 1.0}, {"step": len(overshoots)}, 0, 0, overshoots)
+
+    base = scores([[0.0, 2.0], [1.0]])
+    assert overshoot_excess(scores([[0.5, 2.5], [3.0]]), base) == 2.0  # episode 2: 3 - 1
+    ended_early = scores([[0.5], [1.2]])  # its first episode ended at a limit after one step
+    assert overshoot_excess(ended_early, base) == pytest.approx(0.5)
+    with pytest.raises(ValueError, match="episodes"):
+        overshoot_excess(scores([[0.0]]), base)
 
 
 @pytest.mark.parametrize("value", ["-1", "nan", "inf"])

@@ -43,16 +43,17 @@ class FamilyScores:
         episodes: family -> number of episodes.
         refused_switches: total stiffness requests refused under load.
         terminated: episodes ended at the deflection limit.
-        step_overshoot_pct: the overshoot [%] of every step segment of the suite (Eq. E8 of
-            docs/metrics.md), in the validator's row order; None unless the validator measured
-            it (``FamilyValidator(..., overshoot=True)``).
+        step_overshoot_pct: per episode (the validator's rows, in order), the overshoot [%] of
+            each of its step segments (Eq. E8 of docs/metrics.md), in time order (an episode
+            that ended at a limit has fewer); None unless the validator measured it
+            (``FamilyValidator(..., overshoot=True)``).
     """
 
     iae: dict[str, float]
     episodes: dict[str, int]
     refused_switches: int
     terminated: int
-    step_overshoot_pct: list[float] | None = None
+    step_overshoot_pct: list[list[float]] | None = None
 
     @property
     def mean_iae(self) -> float:
@@ -81,13 +82,24 @@ def check_overshoot_margin(value: Any, name: str = "overshoot_margin") -> None:
 
 def overshoot_excess(scores: FamilyScores, base: FamilyScores) -> float:
     """The largest overshoot minus the base's on the same step segment [percentage points]
-    (issue 14's overshoot check, on the validation suite); -inf without step segments."""
+    (issue 14's overshoot check, on the validation suite, as ``agents.residual.seeds`` does it
+    on a scored suite: episode by episode, over the segments both have); -inf without step
+    segments."""
+    return max(overshoot_excesses(scores, base), default=-math.inf)
+
+
+def overshoot_excesses(scores: FamilyScores, base: FamilyScores) -> list[float]:
+    """Every step segment's overshoot minus the base's on the same episode and segment [pp]."""
     mine, theirs = scores.step_overshoot_pct, base.step_overshoot_pct
     if mine is None or theirs is None:
         raise ValueError("overshoot_excess needs scores measured with overshoot=True")
     if len(mine) != len(theirs):
-        raise ValueError(f"{len(mine)} step segments against the base's {len(theirs)}")
-    return max((a - b for a, b in zip(mine, theirs, strict=True)), default=-math.inf)
+        raise ValueError(f"{len(mine)} episodes against the base's {len(theirs)}")
+    return [
+        a - b
+        for row, base_row in zip(mine, theirs, strict=True)
+        for a, b in zip(row, base_row, strict=False)
+    ]
 
 
 def selection_key(record: dict[str, Any]) -> tuple[bool, float]:
@@ -180,7 +192,7 @@ class FamilyValidator:
         """Every case once with ``actor`` choosing the residual (a zero actor gives the base)."""
         iae: dict[str, list[float]] = {family: [] for family in self.families}
         refused = terminated = 0
-        overshoots: list[float] | None = [] if self.overshoot else None
+        overshoots: list[list[float]] | None = [] if self.overshoot else None
         for engine, families in self._groups:
             n = engine.num_envs
             first = np.full(n, np.nan)
@@ -256,22 +268,23 @@ class StepTrace:
             )
         )
 
-    def step_overshoots(self, steps: np.ndarray) -> list[float]:
-        """The overshoot [%] of every step segment of each row's first episode, which lasted
-        ``steps`` (N,) control periods, row by row, segments in time order."""
+    def step_overshoots(self, steps: np.ndarray) -> list[list[float]]:
+        """Per row, the overshoot [%] of every step segment of its first episode, which lasted
+        ``steps`` (N,) control periods, in time order."""
         time, torque, reference, level = (np.stack(c) for c in zip(*self._rows, strict=True))
-        out: list[float] = []
+        out: list[list[float]] = []
         for i, count in enumerate(np.asarray(steps).tolist()):
             k = int(count) + 1  # the reset's sample and one per control period
             if k > time.shape[0]:
                 raise ValueError(f"row {i}: {count} periods, {time.shape[0] - 1} recorded")
             t, tau, r = time[:k, i], torque[:k, i], reference[:k, i]
             scenario = self._engine.task.scenario_of(i)
+            out.append([])
             for s in split_segments(t, r, level[:k, i], scenario):
                 if s["kind"] in STEP_KINDS:
                     lo, hi = s["start"], s["stop"]
                     response = step_response(t[lo:hi], tau[lo:hi], s["r_before"], s["r_after"])
-                    out.append(float(response["overshoot_pct"]))
+                    out[-1].append(float(response["overshoot_pct"]))
         return out
 
 
