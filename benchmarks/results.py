@@ -261,12 +261,21 @@ def learning_curves(path: Path) -> str:
                     ax.set_title(tag)
                     ax.set_xlabel("agent decisions")
         selected = config.get("selected")
-        kept = (
-            f"; kept: the model at {selected['decisions']:,} decisions, "
-            f"Eq. (RL5) S = {selected['ratios']['worst']:.3f}"
-            if selected
-            else ""
-        )
+        kept = ""
+        if selected and selected.get("overshoot_margin_pp") is not None:
+            kept = (
+                f"; kept: the model at {selected['decisions']:,} decisions by Eq. (RL5″), "
+                f"S = {selected['ratios']['worst']:.3f}, worst validation step segment "
+                f"{selected['overshoot_excess_pp']:+.2f} pp over the base's overshoot (margin "
+                f"{selected['overshoot_margin_pp']:g} pp)"
+            )
+        elif selected:
+            kept = (
+                f"; kept: the model at {selected['decisions']:,} decisions, "
+                f"Eq. (RL5) S = {selected['ratios']['worst']:.3f}"
+            )
+        if config.get("reselected"):
+            kept += f", re-selected from `{config['reselected']['from']}`"
         notes.append(
             f"`{label}`: {config.get('num_timesteps', 0):,} decisions in "
             f"{config.get('wall_time_s', float('nan')) / 60:.1f} min wall time "
