@@ -127,17 +127,12 @@ def export_seed(folder: Path, out: Path, command: str) -> Path:
 
 def score_seed(folder: Path, suite_name: str, seed: int, source: dict) -> dict:
     """``benchmarks/seeds.py``'s ``result.json`` of an exported model folder on ``suite_name``."""
-    import numpy as np
-
     from agents.residual import load_policy
-    from agents.residual.seeds import score
+    from agents.residual.seeds import score, scored
 
     start = time.perf_counter()
     episodes = score({"residual": load_policy(folder)}, suite_name)["residual"]
     data = json.loads((folder / "config.json").read_text(encoding="utf-8"))
-    families: dict[str, list[float]] = {}
-    for e in episodes:
-        families.setdefault(e["family"], []).append(e["iae"])
     return {
         **{k: source.get(k) for k in ("base", "validation_suite", "train_wall_time_s")},
         "seed": seed,
@@ -148,9 +143,7 @@ def score_seed(folder: Path, suite_name: str, seed: int, source: dict) -> dict:
         "error": None,
         "num_timesteps": source.get("num_timesteps"),
         "selected": data["selected"],
-        "episodes": episodes,
-        "family_iae": {f: float(np.mean(v)) for f, v in families.items()},
-        "mean_iae": float(np.mean([e["iae"] for e in episodes])),
+        **scored(episodes),
         "wall_time_s": round(time.perf_counter() - start, 1),
     }
 

@@ -92,6 +92,16 @@ def _family_iae(episodes: Sequence[Mapping[str, Any]]) -> dict[str, float]:
     return {family: float(np.mean(values)) for family, values in families.items()}
 
 
+def scored(episodes: list[dict[str, Any]]) -> dict[str, Any]:
+    """What a seed's ``result.json`` keeps of its scored ``episodes``: the episodes, each
+    family's mean IAE and the mean over all [N m s]."""
+    return {
+        "episodes": episodes,
+        "family_iae": _family_iae(episodes),
+        "mean_iae": float(np.mean([e["iae"] for e in episodes])),
+    }
+
+
 def score(policies: Mapping[str, Any], suite_name: str) -> dict[str, list[dict[str, Any]]]:
     """Every policy on every case of the named suite: label -> episode summaries."""
     from agents.evaluation import evaluate
@@ -159,9 +169,7 @@ def train_seed(options: dict[str, Any]) -> dict[str, Any]:
         result["selected"] = config.get("selected")
         if code == 0:
             episodes = score({"residual": load_policy(out)}, suite_name)["residual"]
-            result["episodes"] = episodes
-            result["family_iae"] = _family_iae(episodes)
-            result["mean_iae"] = float(np.mean([e["iae"] for e in episodes]))
+            result.update(scored(episodes))
     except Exception as error:  # a failed seed is a result, not the end of the others
         result["status"] = "failed"
         result["error"] = f"{type(error).__name__}: {error}"
