@@ -90,9 +90,17 @@ DEFAULTS: dict[str, Any] = {
     "selection_overshoot_margin": 1.0,
     "validation_suite": "validation-envelope",
 }
-PURE_RL_DEFAULTS: dict[str, Any] = {"hold_rate_limit_per_nm": None, "observe_applied": False}
+PURE_RL_DEFAULTS: dict[str, Any] = {
+    "hold_rate_limit_per_nm": None,
+    "observe_applied": False,
+    "selection_overshoot_margin": None,
+}
 """With ``--base none`` these options default to off (each can still be given): the residual is
-then the whole command, and a rate limit sized for a correction of ``arc``'s would freeze it."""
+then the whole command, and a rate limit sized for a correction of ``arc``'s would freeze it.
+Eq. (RL5″)'s margin keeps a residual from adding overshoot to its base; pure RL has no base,
+and no checkpoint of five pure-RL seeds was within 29 pp of the margin, so the key ranked them
+by the excess alone and kept models with S up to 147 where S alone keeps S = 2.9-6.2
+(docs/residual.md, "Model selection")."""
 OFF = "off"
 """The value that turns an option with a default off (``--hold-rate-limit-per-nm off``)."""
 
@@ -391,7 +399,7 @@ def parse_args(argv: list[str] | None = None) -> dict[str, Any]:
         help="'--selection families' ranks every model whose worst step segment of the "
         "validation suite overshoots the base's by more than PP percentage points after every "
         "model that does not (issue 14's check; docs/residual.md, Eq. RL5″); 'off' ranks by S "
-        f"alone (default {DEFAULTS['selection_overshoot_margin']})",
+        f"alone (default {DEFAULTS['selection_overshoot_margin']}; off with --base none)",
     )
     add(
         "--validation-suite",
