@@ -98,8 +98,9 @@ PURE_RL_DEFAULTS: dict[str, Any] = {
 """With ``--base none`` these options default to off (each can still be given): the residual is
 then the whole command, and a rate limit sized for a correction of ``arc``'s would freeze it.
 Eq. (RL5″)'s margin keeps a residual from adding overshoot to its base; pure RL has no base,
-and no checkpoint of five pure-RL seeds was within 29 pp of the margin, so the key ranked them
-by the excess alone and kept models with S up to 147 where S alone keeps S = 2.9-6.2
+and no checkpoint of five pure-RL seeds was within the margin (the least excess: +29.8 pp), so
+the key ranked them by the excess alone and kept models with S up to 147 where S alone keeps
+S = 2.9-6.2
 (docs/residual.md, "Model selection")."""
 OFF = "off"
 """The value that turns an option with a default off (``--hold-rate-limit-per-nm off``)."""
