@@ -194,6 +194,8 @@ def main() -> None:
         for folder in folders:
             start = time.perf_counter()
             print(f"{folder}", flush=True)
+            if not any(folder.glob("evaluated/*.zip")):
+                parser.error(f"{folder}: no evaluated/*.zip to replay selection on")
             result = reselect_seed(
                 folder, args.margin, args.mean_target, run / "validation_reference.json"
             )
