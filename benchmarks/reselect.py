@@ -127,25 +127,11 @@ def export_seed(folder: Path, out: Path, command: str) -> Path:
 
 def score_seed(folder: Path, suite_name: str, seed: int, source: dict) -> dict:
     """``benchmarks/seeds.py``'s ``result.json`` of an exported model folder on ``suite_name``."""
-    from agents.residual import load_policy
-    from agents.residual.seeds import score, scored
+    from agents.residual.seeds import score_folder
 
-    start = time.perf_counter()
-    episodes = score({"residual": load_policy(folder)}, suite_name)["residual"]
-    data = json.loads((folder / "config.json").read_text(encoding="utf-8"))
-    return {
-        **{k: source.get(k) for k in ("base", "validation_suite", "train_wall_time_s")},
-        "seed": seed,
-        "out": str(folder),
-        "logdir": source.get("logdir"),
-        "suite": suite_name,
-        "status": "finished",
-        "error": None,
-        "num_timesteps": source.get("num_timesteps"),
-        "selected": data["selected"],
-        **scored(episodes),
-        "wall_time_s": round(time.perf_counter() - start, 1),
-    }
+    fields = {k: source.get(k) for k in ("base", "validation_suite", "train_wall_time_s")}
+    fields.update(seed=seed, logdir=source.get("logdir"), num_timesteps=source.get("num_timesteps"))
+    return {**score_folder(folder, suite_name, **fields), "status": "finished"}
 
 
 def main() -> None:

@@ -104,6 +104,13 @@ def test_seeds_script_runs_two_seeds_end_to_end_on_a_tiny_budget(tmp_path):
         result = json.loads((out / f"seed-{seed}" / "result.json").read_text())
         assert result["seed"] == seed and result["num_timesteps"] >= 256
     assert seeds.main(["--out", str(out), "--aggregate-only"]) == 0
+    # a trained folder scored again (benchmarks/score_model.py) gives the seed's own result
+    from agents.residual.seeds import score_folder
+
+    again = score_folder(out / "seed-1", "smoke", seed=1)
+    first = json.loads((out / "seed-1" / "result.json").read_text())
+    assert again["family_iae"] == first["family_iae"] and again["mean_iae"] == first["mean_iae"]
+    assert again["selected"] == first["selected"] and again["seed"] == 1
 
 
 def test_learning_curves_are_read_from_tensorboard_and_plotted_per_seed(tmp_path):

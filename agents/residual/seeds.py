@@ -102,6 +102,31 @@ def scored(episodes: list[dict[str, Any]]) -> dict[str, Any]:
     }
 
 
+def score_folder(folder: str | os.PathLike, suite_name: str, **fields: Any) -> dict[str, Any]:
+    """A ``result.json`` like :func:`train_seed`'s for a model folder that is already trained
+    (an exported or re-selected model, or a run of ``python train.py``): ``fields`` (seed,
+    base, ...), the kept model's ``selected`` record from its ``config.json``, the folder's
+    model scored on ``suite_name`` (:func:`scored`) and ``wall_time_s`` of the scoring."""
+    import json
+
+    from agents.residual import load_policy
+
+    folder = Path(folder)
+    start = time.perf_counter()
+    episodes = score({"residual": load_policy(folder)}, suite_name)["residual"]
+    data = json.loads((folder / "config.json").read_text(encoding="utf-8"))
+    return {
+        **fields,
+        "out": str(folder),
+        "suite": suite_name,
+        "status": data.get("status", "finished"),
+        "error": None,
+        "selected": data.get("selected"),
+        **scored(episodes),
+        "wall_time_s": round(time.perf_counter() - start, 1),
+    }
+
+
 def score(policies: Mapping[str, Any], suite_name: str) -> dict[str, list[dict[str, Any]]]:
     """Every policy on every case of the named suite: label -> episode summaries."""
     from agents.evaluation import evaluate
