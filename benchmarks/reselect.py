@@ -10,7 +10,9 @@ For every seed folder ``DIR/seed-<s>`` it scores each validated model on the run
 suite (:class:`agents.residual.validation.FamilyValidator`, with the overshoot), checks that S
 is the one the run logged, and prints each model's S, mean ratio, worst family and overshoot
 excess, and the model Eq. (RL5″) keeps. ``DIR/seed-<s>/reselected.json`` gets every number
-(written atomically).
+(written atomically). When the validation suite has changed since the run (the run's
+``validation_reference.json`` holds other families), ``--validation-reference FILE`` names where
+the classical scores on today's suite are read from or written to.
 
     python benchmarks/reselect.py models/seeds-applied-8m --export models/seeds-reselected-8m \
         --score test
@@ -61,8 +63,9 @@ def reselect_seed(folder: Path, margin: float, mean_target: float, reference: Pa
     config, options = data["config"], data.get("options", {})
     cases = suite(validation_suite_of(options))
     validator = FamilyValidator(config, cases, overshoot=True)
-    path = None if reference is None or not reference.is_file() else str(reference)
-    classical = classical_scores(config, CONTROLLER_NAMES, path, cases)
+    classical = classical_scores(
+        config, CONTROLLER_NAMES, None if reference is None else str(reference), cases
+    )
     base = validator.run_base()  # with its step overshoots (a reference file may lack them)
     rows = []
     for model_file in sorted(folder.glob("evaluated/*.zip"), key=lambda p: int(p.stem)):
@@ -140,6 +143,13 @@ def main() -> None:
     parser.add_argument("--margin", type=float, default=1.0, help="PP of Eq. RL5″ (default 1)")
     parser.add_argument("--mean-target", type=float, default=0.8, help="m of Eq. RL5′")
     parser.add_argument("--seeds", type=int, nargs="*", help="only these seeds")
+    parser.add_argument(
+        "--validation-reference",
+        metavar="FILE",
+        help="the classical controllers' scores on the validation suite: read if it exists, "
+        "else computed and written there (default DIR/validation_reference.json, the run's "
+        "own; give another file when the suite has changed since the run)",
+    )
     parser.add_argument("--export", metavar="OUT", help="write the kept models as OUT/seed-<s>")
     parser.add_argument("--score", metavar="SUITE", help="with --export: score them on SUITE")
     args = parser.parse_args()
@@ -182,9 +192,13 @@ def main() -> None:
             print(f"{folder}", flush=True)
             if not any(folder.glob("evaluated/*.zip")):
                 parser.error(f"{folder}: no evaluated/*.zip to replay selection on")
-            result = reselect_seed(
-                folder, args.margin, args.mean_target, run / "validation_reference.json"
-            )
+            reference = Path(args.validation_reference or run / "validation_reference.json")
+            try:
+                result = reselect_seed(folder, args.margin, args.mean_target, reference)
+            except ValueError as error:
+                if "written for other families" not in str(error):
+                    raise
+                parser.error(f"{error}; give --validation-reference a new file for this suite")
             kept = result["kept"]
             drift = max(
                 (

@@ -128,10 +128,16 @@ def test_the_envelope_validation_suite_is_disjoint_from_the_benchmark_validation
 
 def test_the_envelope_validation_suite_covers_the_test_families_within_the_envelope():
     envelope = suites.suite("validation-envelope")
-    families = list(dict.fromkeys(c.family for c in envelope))
-    # mismatch-40's +/-40 % box is covered by the randomized-40 draws (nominal-plant engine)
-    assert families == [f for f in suites.TEST_FAMILIES if f != "mismatch-40"]
-    assert all(c.plant == suites.NOMINAL for c in envelope)
+    assert list(dict.fromkeys(c.family for c in envelope)) == list(suites.TEST_FAMILIES)
+    mismatched = [c for c in envelope if c.plant != suites.NOMINAL]
+    assert {c.family for c in mismatched} == {"mismatch-40"}
+    factors = {  # each of J_m, J_l, B_m, B_l at x0.6 and x1.4, one at a time
+        (f, round(getattr(c.plant, f) / getattr(suites.NOMINAL, f), 3))
+        for c in mismatched
+        for f in suites.MISMATCH_FIELDS.values()
+        if getattr(c.plant, f) != getattr(suites.NOMINAL, f)
+    }
+    assert factors == {(f, x) for f in suites.MISMATCH_FIELDS.values() for x in (0.6, 1.4)}
     assert {"ideal", "realistic", *ENVELOPE_SENSOR_PRESETS} <= {
         c.nonidealities_label for c in envelope
     }

@@ -791,6 +791,27 @@ def test_family_validator_scores_what_evaluate_scores_with_arc_on_the_envelope_p
         assert scores.iae[case.family] == pytest.approx(np.mean(iae), rel=1e-6)
 
 
+def test_family_validator_simulates_a_mismatched_plant_under_the_nominal_controller():
+    """A ``mismatch-40`` case runs on an engine of its own whose joints have the case's plant,
+    while ``arc`` keeps the nominal model, as the evaluator runs it."""
+    from agents import make_controller
+    from agents.evaluation import run_case
+    from agents.evaluation.suites import NOMINAL, EvalCase
+    from agents.residual.validation import FamilyValidator
+
+    heavy = NOMINAL.replace(load_inertia=NOMINAL.load_inertia * 1.4)
+    suite = (
+        EvalCase("nominal", _tiny_step(1), "step", seeds=(8,)),
+        EvalCase("heavy", _tiny_step(1), "mismatch-40", plant=heavy, seeds=(8,)),
+    )
+    scores = FamilyValidator(ResidualConfig(base="arc"), suite).run_base()
+    for case in suite:
+        result = run_case(case, {"arc": make_controller("arc")})
+        iae = [np.sum(np.abs(e.torque - e.torque_ref)[1:]) * 1e-4 for e in result.episodes["arc"]]
+        assert scores.iae[case.family] == pytest.approx(np.mean(iae), rel=1e-6)
+    assert scores.iae["mismatch-40"] != pytest.approx(scores.iae["step"], rel=1e-3)
+
+
 def test_model_actor_is_exactly_sb3_predict():
     import torch
 

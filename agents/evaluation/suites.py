@@ -325,6 +325,33 @@ def _reference_cases(
     return cases
 
 
+def _mismatch_40_cases(
+    by_name: Mapping[str, Scenario], prefix: str, seeds: Sequence[int]
+) -> list[EvalCase]:
+    """The ``mismatch-40`` family: J_m, J_l, B_m, B_l each x0.6 and x1.4, one at a time (the
+    controller keeps :data:`NOMINAL`), on ``<prefix>-step-1`` and ``<prefix>-step-2``
+    (alternating) and on ``<prefix>-sine-2``, realistic sensors, ``seeds`` the noise seeds."""
+    cases = []
+    for i, (symbol, field_name) in enumerate(MISMATCH_FIELDS.items()):
+        for j, factor in enumerate(WIDE_MISMATCH_FACTORS):
+            plant = NOMINAL.replace(**{field_name: getattr(NOMINAL, field_name) * factor})
+            label = f"{symbol} x{factor:g}"
+            step_name = (f"{prefix}-step-1", f"{prefix}-step-2")[(i + j) % 2]
+            for name in (step_name, f"{prefix}-sine-2"):
+                cases.append(
+                    EvalCase(
+                        name=f"{name} [{label}]",
+                        scenario=by_name[name],
+                        family="mismatch-40",
+                        plant=plant,
+                        plant_label=label,
+                        nonidealities="realistic",
+                        seeds=tuple(seeds),
+                    )
+                )
+    return cases
+
+
 def _randomized_40_cases(
     by_name: Mapping[str, Scenario], prefix: str, ideal_level: int, seeds: Sequence[int]
 ) -> list[EvalCase]:
@@ -379,14 +406,12 @@ def validation_envelope() -> tuple[EvalCase, ...]:
 
     - the reference families, ``switch-loaded`` and ``contact-disturbance`` on the nominal plant
       with realistic sensors (2 noise seeds) and, for :data:`TEST_IDEAL_FAMILIES`, ideal ones;
+    - ``mismatch-40``: J_m, J_l, B_m, B_l each x0.6 and x1.4, one at a time, on ``val-step-1``,
+      ``val-step-2`` (alternating) and ``val-sine-2``, realistic (as ``test`` builds it);
     - ``randomized-40``: J and B drawn within +/- 40 % (``envelope``) on the four step
       scenarios, 6 draws each, and with ideal sensors (``envelope-ideal``) on ``val-step-0``;
     - ``sensors``: ``envelope-noisy`` and ``envelope-no-delay`` on ``val-step-1`` and
       ``val-sine-2``, 2 draws each.
-
-    ``mismatch-40`` has no cases of its own: selection runs on the residual task's batched
-    engine, which simulates the nominal plant or a preset's random draws, and the draws of
-    ``randomized-40`` cover the same +/- 40 % box.
     """
     from agents.evaluation.envelope_validation import scenarios
 
@@ -395,6 +420,7 @@ def validation_envelope() -> tuple[EvalCase, ...]:
     cases = _reference_cases(
         table, VALIDATION_ENVELOPE_NOISY_SEEDS, VALIDATION_ENVELOPE_IDEAL_SEEDS
     )
+    cases += _mismatch_40_cases(by_name, "val", VALIDATION_ENVELOPE_IDEAL_SEEDS)
     cases += _randomized_40_cases(by_name, "val", 0, VALIDATION_ENVELOPE_RANDOMIZED_SEEDS)
     sensed = [by_name["val-step-1"], by_name["val-sine-2"]]
     cases += _sensor_cases(sensed, VALIDATION_ENVELOPE_NOISY_SEEDS)
@@ -441,23 +467,7 @@ def test() -> tuple[EvalCase, ...]:
     table = scenarios()
     by_name = {scenario.name: scenario for _, scenario in table}
     cases = _reference_cases(table, TEST_NOISY_SEEDS, TEST_IDEAL_SEEDS)
-    for i, (symbol, field_name) in enumerate(MISMATCH_FIELDS.items()):
-        for j, factor in enumerate(WIDE_MISMATCH_FACTORS):
-            plant = NOMINAL.replace(**{field_name: getattr(NOMINAL, field_name) * factor})
-            label = f"{symbol} x{factor:g}"
-            step_name = ("test-step-1", "test-step-2")[(i + j) % 2]
-            for name in (step_name, "test-sine-2"):
-                cases.append(
-                    EvalCase(
-                        name=f"{name} [{label}]",
-                        scenario=by_name[name],
-                        family="mismatch-40",
-                        plant=plant,
-                        plant_label=label,
-                        nonidealities="realistic",
-                        seeds=TEST_IDEAL_SEEDS,
-                    )
-                )
+    cases += _mismatch_40_cases(by_name, "test", TEST_IDEAL_SEEDS)
     cases += _randomized_40_cases(by_name, "test", 3, TEST_RANDOMIZED_SEEDS)
     cases += _sensor_cases([by_name["test-step-2"], by_name["test-sine-2"]], TEST_NOISY_SEEDS)
     return tuple(cases)

@@ -6,6 +6,7 @@ and the validator all drive it.
 
 from __future__ import annotations
 
+import dataclasses
 import math
 from collections.abc import Callable, Sequence
 from typing import Any
@@ -19,6 +20,7 @@ from agents.residual.config import ResidualConfig
 from agents.residual.features import features
 from agents.residual.moves import fresh_moves, overshoot_cost, reset_rows
 from agents.residual.shaping import AppliedResidual
+from dvsa_gym.params import DVSAParams
 from dvsa_gym.task import TRUTH_KEYS, Task
 
 CONTROL_METRICS_KEY = "control_metrics"
@@ -103,6 +105,10 @@ class ResidualEngine:
         num_envs: N.
         seeds: optional fixed seeds: with ``fixed_seeds`` every :meth:`reset` reseeds row i with
             ``seeds[i]`` (a fixed validation suite), else only the first reset does.
+        plant: the parameters of the simulated joints, when they differ from the task's (a
+            model-mismatch case of the validator); the base controller and the agent's
+            features keep the task's parameters, the model the controller knows
+            (:attr:`params`), as the evaluator's mismatch cases do.
     """
 
     render_mode: str | None = None
@@ -114,11 +120,16 @@ class ResidualEngine:
         num_envs: int,
         seeds: Sequence[int] | None = None,
         fixed_seeds: bool = False,
+        plant: DVSAParams | None = None,
     ) -> None:
         self.config = config
         self.num_envs = num_envs
-        self.task = Task(config.task_config(), num_envs)
-        self.params = self.task.params
+        task_config = config.task_config()
+        self.params = task_config.resolved_params()
+        """The parameters the base controller and the features know (the task's)."""
+        if plant is not None:
+            task_config = dataclasses.replace(task_config, params=plant)
+        self.task = Task(task_config, num_envs)
         self.layout = self.task.layout
         self.base = (
             None

@@ -26,6 +26,7 @@ from agents.evaluation.metrics import STEP_KINDS, split_segments, step_response
 from agents.evaluation.suites import NOMINAL, EvalCase, validation
 from agents.residual.config import ResidualConfig, yardstick_base
 from agents.residual.engine import CONTROL_METRICS_KEY, REFERENCE_ROW, TORQUE_ROW, ResidualEngine
+from dvsa_gym.params import DVSAParams
 from dvsa_gym.task import TRUTH_KEYS
 
 TIME_ROW = TRUTH_KEYS.index("time_s")
@@ -143,8 +144,9 @@ class FamilyValidator:
     Args:
         config: the residual task the policies were trained for; its base controller runs
             under the agent, as in training.
-        cases: nominal-plant cases (the controller's model is the plant's nominal one in every
-            benchmark case); default :func:`agents.evaluation.suites.validation`.
+        cases: the cases, default :func:`agents.evaluation.suites.validation`; the controller's
+            model is :data:`agents.evaluation.suites.NOMINAL` in every case, and a case whose
+            plant differs (``mismatch-40``) runs on an engine of its own with that plant.
         overshoot: also measure the overshoot of every step segment
             (:attr:`FamilyScores.step_overshoot_pct`), from the true torque of every control
             period (:class:`StepTrace`).
@@ -159,28 +161,27 @@ class FamilyValidator:
         cases = tuple(validation() if cases is None else cases)
         if not cases:
             raise ValueError("FamilyValidator needs at least one case")
-        groups: dict[tuple[str, float], list[tuple[str, str, int]]] = {}
+        groups: dict[tuple[str, float, DVSAParams], list[tuple[str, str, int]]] = {}
         for case in cases:
-            if case.plant != NOMINAL:
-                raise ValueError(f"validation case {case.name!r} must use the nominal plant")
             if not isinstance(case.nonidealities, str):
                 raise ValueError(f"validation case {case.name!r} needs a non-ideality preset name")
             duration = resolve_scenario(case).duration  # short episodes do not wait for long
-            rows = groups.setdefault((case.nonidealities, duration), [])
+            rows = groups.setdefault((case.nonidealities, duration, case.plant), [])
             rows += [(case.family, case.scenario, seed) for seed in case.seeds]
         self.config = config
         self.cases = cases
         self.overshoot = overshoot
         self.families = self.families_of(cases)
         self._groups = []
-        for (nonidealities, _), rows in groups.items():
+        for (nonidealities, _, plant), rows in groups.items():
             task = dataclasses.replace(
                 config,
                 scenario=tuple(scenario for _, scenario, _ in rows),
                 nonidealities=nonidealities,
             )
             seeds = [seed for _, _, seed in rows]
-            engine = ResidualEngine(task, len(rows), seeds=seeds, fixed_seeds=True)
+            mismatch = None if plant == NOMINAL else plant  # the controller keeps NOMINAL
+            engine = ResidualEngine(task, len(rows), seeds=seeds, fixed_seeds=True, plant=mismatch)
             self._groups.append((engine, np.array([family for family, _, _ in rows])))
 
     @staticmethod
