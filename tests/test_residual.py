@@ -511,6 +511,21 @@ def test_resuming_a_run_from_before_validation_suite_keeps_the_suite_it_selected
     )
 
 
+def test_a_resumed_selection_does_not_compare_s_with_a_model_scored_on_other_families(tmp_path):
+    """A run resumed after its validation suite gained a family (``validation-envelope`` gained
+    ``mismatch-40``) starts selection afresh: its kept model's S came from another suite."""
+    from agents.residual.training import FamilySelection
+    from agents.residual.validation import FamilyValidator
+
+    validator = FamilyValidator(ResidualConfig(base="drc-i"), _tiny_suite())
+    common = {"best classical": 0.9, "worst": 0.9}
+    same = {"decisions": 10, "ratios": {"step": 0.9, "randomized": 0.8, **common}}
+    other = {"decisions": 10, "ratios": {"step": 0.9, **common}}
+    assert FamilySelection(validator, tmp_path / "m.zip", same).best == same
+    fresh = FamilySelection(validator, tmp_path / "m.zip", other)
+    assert fresh.best is None and fresh.best_key == (True, np.inf)
+
+
 def test_missing_corrupt_or_mismatched_model_is_refused(tmp_path):
     with pytest.raises(ValueError, match="does not exist"):
         load_policy(tmp_path / "nothing")

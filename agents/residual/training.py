@@ -203,9 +203,20 @@ class FamilySelection(BaseCallback):
         self.classical: dict[str, FamilyScores] = dict(classical or {})
         if self.classical:
             self.base = self.classical[validator.base_name]
+        if best is not None and not self._same_families(best, validator):
+            best = None  # scored on another suite (its families differ): S is not comparable
         self.best = best
         """Decisions and ratios of the kept model."""
         self.best_key = (True, np.inf) if best is None else self._key(best)
+
+    @staticmethod
+    def _same_families(record: dict[str, Any], validator: FamilyValidator) -> bool:
+        """Whether ``record`` (a kept model's) was scored on the families of ``validator``'s
+        suite: a resumed run whose suite has gained or lost a family (``validation-envelope``
+        gained ``mismatch-40`` on 2026-12-19) keeps its model until the first validation on
+        today's suite replaces it, instead of comparing S across two suites."""
+        scored = set(record.get("ratios", {})) - {"best classical", "worst"}
+        return scored == set(validator.families)
 
     def _key(self, record: dict[str, Any]) -> tuple[bool, float]:
         """Eq. (RL5″) of a record under this run's margin (a record kept without the overshoot
