@@ -3,10 +3,12 @@ compare its ratios with a five-seed aggregate (the README's "fresh clone" check)
 
     python benchmarks/score_model.py models/residual --suite test \\
         --compare docs/results/seeds-arc-train-py-s-defaults-eq-rl5-re-selection-8m-decisions.json
-    python benchmarks/score_model.py DIR/seed-0 --seed 0 --write   # DIR/seed-0/result.json
+    python benchmarks/score_model.py DIR/seed-0 --seed 0 --logdir DIR/runs/seed-0 --write
 
 ``--write`` writes ``FOLDER/result.json`` (atomically) in the format ``benchmarks/seeds.py
---aggregate-only`` reads, so a seed trained by ``python train.py`` joins a five-seed aggregate.
+--aggregate-only`` reads, so a seed trained by ``python train.py`` joins a five-seed aggregate;
+``--logdir`` names its TensorBoard folder (the parent of the run's ``ppo-*`` folder), from which
+the aggregate reads its learning curve (without it the seed has none).
 Each ratio is the model's IAE over the aggregate's best classical IAE of the family (its
 ``rows``); the mean row divides the mean IAE over all cases.
 """
@@ -31,6 +33,9 @@ def main() -> int:
     parser.add_argument("--suite", default="test", choices=list(SUITES))
     parser.add_argument("--seed", type=int, default=None, help="the training seed, for --write")
     parser.add_argument("--write", action="store_true", help="write FOLDER/result.json")
+    parser.add_argument(
+        "--logdir", type=Path, help="the run's TensorBoard folder, recorded for its learning curve"
+    )
     parser.add_argument("--compare", type=Path, help="a seeds aggregate .json (docs/results/)")
     args = parser.parse_args()
     if not (args.folder / "config.json").is_file():
@@ -58,6 +63,7 @@ def main() -> int:
         validation_suite=options.get("validation_suite"),
         train_wall_time_s=config.get("wall_time_s"),
         num_timesteps=config.get("num_timesteps"),
+        **({} if args.logdir is None else {"logdir": str(args.logdir.resolve())}),
     )
     if args.write:
         write_json(args.folder / "result.json", result)

@@ -154,8 +154,9 @@ def main(argv: list[str] | None = None) -> int:
         print(f"all seeds in {(time.perf_counter() - start) / 60:.1f} min")
     results.sort(key=lambda r: r["seed"])
     for result in results:  # the learning curve of each seed, from its TensorBoard folder
-        if not result.get("curve") and Path(result.get("logdir", "")).is_dir():
-            result["curve"] = validation_curve(result["logdir"])
+        logdir = result.get("logdir")  # None for a folder scored without one: no curve
+        if not result.get("curve") and logdir and Path(logdir).is_dir():
+            result["curve"] = validation_curve(logdir)
     table = aggregate(results, reference, base="drc-i" if not results else _base(results))
     if args.aggregate_only and (out / "seeds.json").is_file():  # the command that trained them
         command = json.loads((out / "seeds.json").read_text(encoding="utf-8"))["command"]

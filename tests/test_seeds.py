@@ -11,6 +11,7 @@ import numpy as np
 import pytest
 
 from agents.evaluation.intervals import bootstrap_interval, iqm
+from dvsa_gym.files import write_json
 
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT / "benchmarks"))
@@ -111,6 +112,10 @@ def test_seeds_script_runs_two_seeds_end_to_end_on_a_tiny_budget(tmp_path):
     first = json.loads((out / "seed-1" / "result.json").read_text())
     assert again["family_iae"] == first["family_iae"] and again["mean_iae"] == first["mean_iae"]
     assert again["selected"] == first["selected"] and again["seed"] == 1
+    # such a result.json (no TensorBoard folder named) joins the aggregate, without a curve
+    write_json(out / "seed-1" / "result.json", again)
+    assert seeds.main(["--out", str(out), "--aggregate-only"]) == 0
+    assert not json.loads((out / "seeds.json").read_text())["seeds"][1].get("curve")
 
 
 def test_learning_curves_are_read_from_tensorboard_and_plotted_per_seed(tmp_path):
