@@ -27,6 +27,7 @@ import numpy as np
 
 from dvsa_gym import dynamics, kernels
 from dvsa_gym.dynamics import TH_M, W_L
+from dvsa_gym.generators import draw_standard_normal
 from dvsa_gym.params import DVSAParams, NonIdealities, randomized
 
 
@@ -319,14 +320,15 @@ class Simulator:
     # ------------------------------------------------------------------ sensors
     def _refill_noise(self, rngs: Sequence[np.random.Generator]) -> None:
         """Before a reading: draw a fresh block of NOISE_BLOCK x 3 standard normals for every
-        row that used up its block, row i from ``rngs[i]`` (one Generator call per block keeps
-        the single env fast), and put it in the ring (:func:`dvsa_gym.kernels.place_noise`)."""
+        row that used up its block, row i from ``rngs[i]`` (all rows in one compiled call for
+        :class:`~dvsa_gym.generators.RowGenerators`, else one Generator call per block:
+        :func:`dvsa_gym.generators.draw_standard_normal`), and put it in the ring
+        (:func:`dvsa_gym.kernels.place_noise`)."""
         if not self._noise_due:
             return
         rows = np.flatnonzero(self._noise_left == 0)
         blocks = np.empty((rows.size, self.NOISE_BLOCK, 3))
-        for block, i in zip(blocks, rows.tolist(), strict=True):
-            rngs[i].standard_normal(out=block)
+        draw_standard_normal(rngs, rows, blocks)
         kernels.place_noise(self._noise_ring, blocks, rows, self._readings % self.NOISE_BLOCK)
         self._noise_left[rows] = self.NOISE_BLOCK
         self._noise_due = False

@@ -17,6 +17,7 @@ from gymnasium.vector import AutoresetMode, VectorEnv
 from gymnasium.vector.utils import batch_space
 
 from dvsa_gym.env import action_space, observation_space, validate_action
+from dvsa_gym.generators import RowGenerators
 from dvsa_gym.params import DVSAParams, NonIdealities
 from dvsa_gym.scenarios import Scenario
 from dvsa_gym.task import MAX_STEPS_PER_EPISODE, TRUTH_KEYS, Task, TaskConfig
@@ -93,7 +94,7 @@ class DVSATorqueVectorEnv(VectorEnv):
         self.single_observation_space = observation_space(self.task)
         self.action_space = batch_space(self.single_action_space, num_envs)
         self.observation_space = batch_space(self.single_observation_space, num_envs)
-        self._rngs = [seeding.np_random()[0] for _ in range(num_envs)]
+        self._rngs = RowGenerators(seeding.np_random()[0] for _ in range(num_envs))
         self._needs_reset = np.zeros(num_envs, dtype=bool)
         self._reset_called = False
         self._observation_size = self.task.layout.size
@@ -103,7 +104,7 @@ class DVSATorqueVectorEnv(VectorEnv):
     ) -> tuple[np.ndarray, dict[str, Any]]:
         if seed is not None:
             seeds = row_seeds(seed, self.num_envs)
-            self._rngs = [seeding.np_random(s)[0] for s in seeds]
+            self._rngs = RowGenerators(seeding.np_random(s)[0] for s in seeds)
             self._np_random, self._np_random_seed = seeding.np_random(seeds[0])
         self.task.reset(self._rngs)
         self._reset_called = True

@@ -20,6 +20,7 @@ from agents.residual.config import ResidualConfig
 from agents.residual.features import features
 from agents.residual.moves import fresh_moves, overshoot_cost, reset_rows
 from agents.residual.shaping import AppliedResidual
+from dvsa_gym.generators import RowGenerators
 from dvsa_gym.params import DVSAParams
 from dvsa_gym.task import TRUTH_KEYS, Task
 
@@ -138,7 +139,7 @@ class ResidualEngine:
         )
         self._seeds = list(seeds) if seeds is not None else None
         self._fixed_seeds = fixed_seeds
-        self._rngs = [seeding.np_random(None)[0] for _ in range(num_envs)]
+        self._rngs = RowGenerators(seeding.np_random(None)[0] for _ in range(num_envs))
         self.obs = np.zeros((num_envs, self.layout.size))
         self.base_command = np.zeros(num_envs)
         self.base_level = np.zeros(num_envs, dtype=np.intp)
@@ -171,7 +172,7 @@ class ResidualEngine:
         return {k: v.copy() for k, v in self._episode_stats.items()}
 
     def seed(self, seeds: Sequence[int]) -> None:
-        self._rngs = [seeding.np_random(int(s))[0] for s in seeds]
+        self._rngs = RowGenerators(seeding.np_random(int(s))[0] for s in seeds)
 
     def reset(self) -> np.ndarray:
         if self._seeds is not None and (self._fixed_seeds or not hasattr(self, "_was_reset")):
