@@ -18,8 +18,9 @@ Cases (ratio = ours / counterpart, or counterpart / ours for times, so > 1 is fa
   run includes 20 scenario-window refills and an autoreset of every row;
 - ``vector long, ideal``: the same run with ``nonidealities="ideal"`` (no sensor noise, like
   CartPole), and ``sensor noise alone``: the rate that drawing the realistic preset's noise
-  allows by itself (3 float64 normals per row and step from each row's own Generator), the
-  floor under the realistic runs;
+  allows by itself (3 float64 normals per row and step from each row's own Generator, compiled
+  as the env draws it, and with one NumPy call per row as it was drawn before), the floor under
+  the realistic runs;
 - ``reset``: a 1024-row vector reset with each non-ideality preset (seconds) against
   ``CartPoleVectorEnv``'s 1024-row reset;
 - ``residual``: ``gym.make("DVSA-TorqueResidual-v0")`` (the drc-i base at 10 kHz, zero
@@ -59,6 +60,7 @@ sys.path.insert(0, str(Path(__file__).resolve().parents[1]))  # train.py, agents
 
 import agents.residual  # noqa: E402, F401  (registers DVSA-TorqueResidual-v0)
 import dvsa_gym  # noqa: E402, F401  (registers DVSA-Torque-v0)
+from dvsa_gym.generators import RowGenerators, draw_standard_normal  # noqa: E402
 
 VECTOR_SIZES = (1, 64, 1024, 4096)
 LONG_N = 4096
@@ -97,17 +99,19 @@ def vector_env_rate(env_id: str, num_envs: int, iterations: int, **kwargs) -> fl
     return rate
 
 
-def noise_rate(num_envs: int, block: int = 256) -> float:
+def noise_rate(num_envs: int, block: int = 256, compiled: bool = True) -> float:
     """Env-steps/s that drawing the realistic sensors' noise alone allows: 3 float64 standard
     normals per row and step, each row from its own PCG64 Generator in blocks of ``block``
-    steps, as ``Simulator._refill_noise`` does (the env cannot go faster than this)."""
+    steps, as ``Simulator._refill_noise`` does (the env cannot go faster than this): with
+    ``compiled``, all rows in one call of ``RowGenerators`` (what the env does), else one NumPy
+    ``standard_normal`` call per row (the same numbers)."""
     rngs = [np.random.default_rng(i) for i in range(num_envs)]
     blocks = np.empty((num_envs, block, 3))
-    for out, rng in zip(blocks, rngs, strict=True):  # warm-up
-        rng.standard_normal(out=out)
+    rows = np.arange(num_envs)
+    generators = RowGenerators(rngs) if compiled else rngs
+    draw_standard_normal(generators, rows, blocks)  # warm-up
     start = time.perf_counter()
-    for out, rng in zip(blocks, rngs, strict=True):
-        rng.standard_normal(out=out)
+    draw_standard_normal(generators, rows, blocks)
     return num_envs * block / (time.perf_counter() - start)
 
 
@@ -252,6 +256,7 @@ def measure(quick: bool, groups: tuple[str, ...] = GROUPS) -> dict[str, object]:
         )
         out["vector_long_ideal"] = {"reference": cartpole, "ours": ideal}
         out["noise"] = {"reference": cartpole, "ours": noise_rate(LONG_N)}
+        out["noise_numpy"] = {"reference": cartpole, "ours": noise_rate(LONG_N, compiled=False)}
     if "reset" in groups:
         cartpole_reset = reset_seconds("CartPole-v1", 1024)
         out["reset"] = {
@@ -322,8 +327,11 @@ def summarize(runs: list[dict]) -> list[dict[str, object]]:
             f"native vector, {iterations:,} steps, nonidealities='ideal' vs CartPoleVectorEnv",
             LONG_N, "steps/s", ("vector_long_ideal",),
         )  # fmt: skip
-        add("sensor noise alone (3 normals/row/step, per-row PCG64) vs CartPoleVectorEnv",
-            LONG_N, "steps/s", ("noise",))  # fmt: skip
+        add("sensor noise alone (3 normals/row/step, per-row PCG64, compiled) vs "
+            "CartPoleVectorEnv", LONG_N, "steps/s", ("noise",))  # fmt: skip
+        if "noise_numpy" in measured:
+            add("the same noise, one NumPy call per row (before 2026-12-20) vs CartPoleVectorEnv",
+                LONG_N, "steps/s", ("noise_numpy",))  # fmt: skip
     for preset in PRESETS if "reset" in measured else ():
         add(f"reset, nonidealities={preset!r} vs CartPoleVectorEnv reset", 1024, "s",
             ("reset", preset), faster_is_less=True)  # fmt: skip
