@@ -193,6 +193,11 @@ class RowGenerators(Sequence):
 
     def __init__(self, generators: Iterable[np.random.Generator]) -> None:
         self._generators = list(generators)
+        for i, generator in enumerate(self._generators):
+            if not isinstance(generator, np.random.Generator):
+                raise TypeError(
+                    f"generators[{i}] must be a numpy.random.Generator, got {generator!r}"
+                )
         n = len(self._generators)
         self.states = np.zeros((n, STATE_WORDS), dtype=np.uint64)
         """Each row's PCG64 state and increment, valid where :attr:`_ahead` or just loaded."""
@@ -221,7 +226,9 @@ class RowGenerators(Sequence):
 
     def __setitem__(self, index: int, generator: np.random.Generator) -> None:
         if not isinstance(generator, np.random.Generator):
-            raise TypeError(f"generators[{index}] must be a numpy.random.Generator")
+            raise TypeError(
+                f"generators[{index}] must be a numpy.random.Generator, got {generator!r}"
+            )
         self._generators[index] = generator
         self._ahead[index] = False
         self.compiled = self.compiled and type(generator.bit_generator) is np.random.PCG64
@@ -254,6 +261,24 @@ class RowGenerators(Sequence):
         """``self[rows[r]].standard_normal(out=out[r])`` for every r, in one compiled call:
         ``rows`` (R,) distinct row indices, ``out`` (R, ...) float64, C-contiguous."""
         rows = np.ascontiguousarray(rows, dtype=np.intp)
+        if rows.ndim != 1 or (rows.size and (rows.min() < 0 or rows.max() >= len(self))):
+            raise ValueError(f"rows must be row indices in [0, {len(self) - 1}], got {rows}")
+        if not (
+            isinstance(out, np.ndarray)
+            and out.dtype == np.float64
+            and out.flags.c_contiguous
+            and out.ndim >= 1
+            and out.shape[0] == rows.size
+        ):
+            raise ValueError(
+                f"out must be a C-contiguous float64 array with one block per row "
+                f"({rows.size}, ...), got {getattr(out, 'dtype', type(out))} of shape "
+                f"{getattr(out, 'shape', None)}"
+            )
+        return self._draw(rows, out)
+
+    def _draw(self, rows: np.ndarray, out: np.ndarray) -> np.ndarray:
+        """:meth:`standard_normal_rows` without the checks (rows (R,) intp, out (R, ...))."""
         if not self.compiled:
             return draw_standard_normal(list(self), rows, out)
         self._load(rows)
@@ -265,9 +290,11 @@ def draw_standard_normal(
     generators: Sequence[np.random.Generator], rows: np.ndarray, out: np.ndarray
 ) -> np.ndarray:
     """``generators[rows[r]].standard_normal(out=out[r])`` for every r: in one compiled call for
-    :class:`RowGenerators`, else one NumPy call per row (the same numbers)."""
+    :class:`RowGenerators`, else one NumPy call per row (the same numbers). For the simulator's
+    refills: ``rows`` (R,) valid row indices (intp), ``out`` (R, ...) C-contiguous float64, not
+    checked here (:meth:`RowGenerators.standard_normal_rows` checks them)."""
     if isinstance(generators, RowGenerators):
-        return generators.standard_normal_rows(rows, out)
+        return generators._draw(rows, out)
     for block, i in zip(out, np.asarray(rows).tolist(), strict=True):
         generators[i].standard_normal(out=block)
     return out

@@ -77,6 +77,24 @@ def test_replaced_pickled_and_other_bit_generators_keep_numpys_stream():
     np.testing.assert_array_equal(out[0], np.random.Generator(np.random.MT19937(5)).normal(size=8))
     with pytest.raises(TypeError, match=r"generators\[0\] must be a numpy.random.Generator"):
         mixed[0] = 3
+    with pytest.raises(TypeError, match=r"generators\[1\] must be a numpy.random.Generator"):
+        RowGenerators([np.random.default_rng(0), 7])
+
+
+@pytest.mark.parametrize(
+    ("rows", "out", "message"),
+    [
+        ([0, 3], np.empty((2, 8)), r"rows must be row indices in \[0, 2\]"),
+        ([-1], np.empty((1, 8)), r"rows must be row indices in \[0, 2\]"),
+        ([0, 1], np.empty((3, 8)), r"out must be a C-contiguous float64 array"),
+        ([0], np.empty((1, 8), dtype=np.float32), r"out must be a C-contiguous float64 array"),
+        ([0, 1], np.empty((8, 2)).T, r"out must be a C-contiguous float64 array"),
+    ],
+)
+def test_bad_rows_or_buffers_are_refused_by_name(rows, out, message):
+    generators, _ = _pair(range(3))
+    with pytest.raises(ValueError, match=message):
+        generators.standard_normal_rows(np.array(rows), out)
 
 
 def test_vector_env_with_compiled_noise_equals_one_noise_call_per_row():
