@@ -104,8 +104,9 @@ def _next_double(hi, lo, inc_hi, inc_lo):
 
 @njit(cache=True, inline="always")
 def _layer_draw(hi, lo, inc_hi, inc_lo):
-    """The first draw of Eq. (N2): the uint64 r without its layer byte, its 52-bit magnitude
-    rabs, the layer idx, the candidate x = +-rabs w_idx and the new state."""
+    """One draw of Eq. (N2)'s layer test: of the uint64 r, the 52-bit magnitude rabs (bits
+    9-60), the layer idx (the low byte) and the candidate x = +-rabs w_idx (the sign is bit 8),
+    with the new state."""
     r, hi, lo = _next_uint64(hi, lo, inc_hi, inc_lo)
     idx = r & _BYTE
     r = r >> _S8
