@@ -63,6 +63,7 @@ DEFAULTS: dict[str, Any] = {
     "hold_scale_per_nm": None,
     "hold_rate_limit": None,
     "hold_rate_limit_per_nm": 1e-4,
+    "hold_change_limit_per_nm": None,
     "observe_applied": True,
     "residual_penalty": 0.02,
     "overshoot_penalty": 0.0,
@@ -253,6 +254,13 @@ def parse_args(argv: list[str] | None = None) -> dict[str, Any]:
         help="the same limit sized to the move: R = K h for a move of h Nm (at most "
         "--hold-rate-limit when both are given); 'off' turns it off (default "
         f"{DEFAULTS['hold_rate_limit_per_nm']}; off with --base none)",
+    )
+    add(
+        "--hold-change-limit-per-nm",
+        type=POSITIVE_FLOAT,
+        metavar="C",
+        help="for 20 ms after a move of h Nm ends, the applied residual stays within C h of its "
+        "value when the hold began, Eq. RL8 (default: off)",
     )
     add(
         "--observe-applied",

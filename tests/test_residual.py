@@ -376,6 +376,39 @@ def test_hold_rate_limit_per_nm_sizes_the_limit_to_the_move_held():
     assert config.rate_limits(np.array([0.1, 1.0])) == pytest.approx([2e-4, 1e-3])
 
 
+def test_hold_change_limit_bounds_the_residual_for_its_window_after_a_move_then_frees_it():
+    """Eq. (RL8), ``hold_change_limit_per_nm`` C = 0.004 / Nm: on random envelope scenarios
+    with random actions, for the first HOLD_CHANGE_WINDOW after a move of h ends the applied
+    residual stays within C h of its value when the hold began; later in the same hold it
+    leaves that band in some period."""
+    from agents.residual.config import HOLD_CHANGE_WINDOW
+
+    config = ResidualConfig(
+        base="arc", scenario="random-envelope", hold_change_limit_per_nm=4e-3
+    )
+    window = round(HOLD_CHANGE_WINDOW / config.control_period)
+    engine = ResidualEngine(config, 4, seeds=[0, 1, 2, 3])
+    engine.reset()
+    anchor, periods = np.zeros(4), np.zeros(4, dtype=int)
+    was_held = np.zeros(4, dtype=bool)
+    bounded = beyond = 0
+    for action in np.random.default_rng(5).uniform(-1, 1, (6000, 4)):
+        before = engine.applied.value.copy()
+        engine.step(action, autoreset=False)
+        held = engine.applied.held
+        start = held & ~was_held
+        anchor = np.where(start, before, anchor)
+        periods = np.where(start, 0, periods + 1)
+        offset = np.abs(engine.applied.value - anchor)
+        band = 4e-3 * engine.applied.moves["height"]
+        inside = held & (periods < window)
+        assert np.all(offset[inside] <= band[inside] + 1e-12)
+        bounded += np.count_nonzero(inside)
+        beyond += np.count_nonzero(held & (periods >= window) & (offset > band))
+        was_held = held.copy()
+    assert bounded > 0 and beyond > 0
+
+
 def test_bad_residual_config_names_the_field():
     with pytest.raises(ValueError, match="base"):
         ResidualConfig(base="lqr")

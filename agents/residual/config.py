@@ -30,6 +30,10 @@ def yardstick_base(base: str) -> str:
     or :data:`YARDSTICK_FOR_PURE_RL` for pure RL."""
     return YARDSTICK_FOR_PURE_RL if base == "none" else base
 
+HOLD_CHANGE_WINDOW = 0.02
+"""T_c [s] of Eq. (RL8): how long after a move ends a_applied's change is bounded (a step's rise
+and peak under `arc` take at most 10 ms at every level; docs/residual.md)."""
+
 CONFIG_FILE = "config.json"
 MODEL_FILE = "model.zip"
 
@@ -43,6 +47,7 @@ FIELDS_ADDED_LATER: dict[str, Any] = {
     "hold_scale_per_nm": None,
     "hold_rate_limit": None,
     "hold_rate_limit_per_nm": None,
+    "hold_change_limit_per_nm": None,
     "observe_applied": False,
 }
 """Fields of :class:`ResidualConfig` added after model files were written, with the value that
@@ -54,6 +59,7 @@ OPTIONAL_SIGNATURE_FIELDS = (
     "hold_scale_per_nm",
     "hold_rate_limit",
     "hold_rate_limit_per_nm",
+    "hold_change_limit_per_nm",
     "overshoot_guard",
     "observe_applied",
 )
@@ -96,6 +102,9 @@ class ResidualConfig:
         hold_rate_limit_per_nm: k_R [1/Nm]: the same limit sized to the move, R = k_R h (h the
             height of the move held, or of the step in its first period), at most
             ``hold_rate_limit`` when both are set; None = off, the default.
+        hold_change_limit_per_nm: C [1/Nm], Eq. (RL8): for :data:`HOLD_CHANGE_WINDOW` s after
+            a move of height h ends, a_applied stays within C h of its value when the hold
+            began; None = off, the default.
         observe_applied: entry 17 of Eq. (RL2) is a_applied of the last control period (what
             the shapers let through) instead of the agent's last action; off by default.
         level_scales: s of Eq. (RL1) per stiffness level (one value per level, each in (0, 1]),
@@ -126,6 +135,7 @@ class ResidualConfig:
     hold_scale_per_nm: float | None = None
     hold_rate_limit: float | None = None
     hold_rate_limit_per_nm: float | None = None
+    hold_change_limit_per_nm: float | None = None
     observe_applied: bool = False
     residual_penalty: float = 0.0
     overshoot_penalty: float = 0.0
@@ -179,6 +189,9 @@ class ResidualConfig:
         _check_optional(
             "hold_rate_limit_per_nm", self.hold_rate_limit_per_nm, 0.0, math.inf, "> 0", True
         )
+        _check_optional(
+            "hold_change_limit_per_nm", self.hold_change_limit_per_nm, 0.0, math.inf, "> 0", True
+        )
         hold, per_nm = self.hold_scale, self.hold_scale_per_nm
         named = (("level_scales", scales), ("hold_scale", hold), ("hold_scale_per_nm", per_nm))
         for name, value in named:
@@ -214,6 +227,7 @@ class ResidualConfig:
             or self.hold_scale_per_nm is not None
             or self.overshoot_guard is not None
             or self.rate_limited
+            or self.hold_change_limit_per_nm is not None
         )
 
     @property

@@ -8,7 +8,7 @@ from typing import Any
 import numpy as np
 
 from agents.classical.controller import SWITCH
-from agents.residual.config import ResidualConfig
+from agents.residual.config import HOLD_CHANGE_WINDOW, ResidualConfig
 from agents.residual.moves import fresh_moves, guard_residual, reset_rows, track_moves
 from dvsa_gym.observation import ObservationLayout
 
@@ -21,6 +21,9 @@ class AppliedResidual:
     - the high-pass (``residual_highpass`` tau_h > 0), Eq. (RL4): a_applied = a - m, with m the
       first-order low-pass of a, m <- m + (T / tau_h) (a - m), so a steady residual decays to
       zero instead of fighting the base controller's integral action (m is frozen in SWITCH);
+    - the hold change bound (``hold_change_limit_per_nm`` C, None = off), Eq. (RL8): for
+      HOLD_CHANGE_WINDOW after a move of height h ends, a_applied stays within C h of its value
+      when the hold began;
     - the overshoot guard (``overshoot_guard`` g, None = off), Eq. (RL7): while the observed
       reference is held after a move, a residual that would push the measured torque on past
       it (within g of the move's height, or beyond) is 0;
@@ -46,11 +49,23 @@ class AppliedResidual:
         """Whether each row's observed reference is held after a move, this period."""
         self._hold_state = self._fresh_hold_state(num_envs)
         """rho and a_applied of the last period, and their values where the hold began."""
+        self._change_state = self._fresh_change_state(num_envs)
+        """Eq. (RL8): a_applied where the current hold began, periods since then, and whether
+        the row was held in the last period."""
+        self._change_window = round(HOLD_CHANGE_WINDOW / config.control_period)
 
     @staticmethod
     def _fresh_hold_state(n: int) -> dict[str, np.ndarray]:
         keys = ("last_rho", "last_applied", "anchor_rho", "anchor_applied")
         return {**{key: np.zeros(n) for key in keys}, "was_held": np.zeros(n, dtype=bool)}
+
+    @staticmethod
+    def _fresh_change_state(n: int) -> dict[str, np.ndarray]:
+        return {
+            "anchor": np.zeros(n),
+            "periods": np.zeros(n, dtype=np.int64),
+            "was_held": np.zeros(n, dtype=bool),
+        }
 
     def torque_fraction(self, applied: np.ndarray, level: np.ndarray) -> np.ndarray | float:
         """rho = s a_applied of Eq. (RL1), the residual as a fraction of tau_max, for rows at
@@ -91,11 +106,13 @@ class AppliedResidual:
             self.lowpass[:] = 0.0
             self.moves = fresh_moves(self.value.shape[0])
             self._hold_state = self._fresh_hold_state(self.value.shape[0])
+            self._change_state = self._fresh_change_state(self.value.shape[0])
         else:
             self.value[mask] = 0.0
             self.lowpass[mask] = 0.0
             reset_rows(self.moves, fresh_moves, mask)
             reset_rows(self._hold_state, self._fresh_hold_state, mask)
+            reset_rows(self._change_state, self._fresh_change_state, mask)
 
     def __call__(
         self, action: np.ndarray, base: Any, obs: np.ndarray | None = None
@@ -127,6 +144,16 @@ class AppliedResidual:
             rate = cfg.rate_limits(height)
             bounded = np.clip(shaped, self.value - rate, self.value + rate)
             shaped = np.where(limited, bounded, shaped)
+        if cfg.hold_change_limit_per_nm is not None:  # Eq. (RL8)
+            change = self._change_state
+            start = self.held & ~change["was_held"]
+            change["anchor"] = np.where(start, self.value, change["anchor"])
+            change["periods"] = np.where(start, 0, change["periods"] + 1)
+            change["was_held"] = self.held.copy()
+            bound = cfg.hold_change_limit_per_nm * self.moves["height"]
+            bounded = np.clip(shaped, change["anchor"] - bound, change["anchor"] + bound)
+            in_window = self.held & (change["periods"] < self._change_window)
+            shaped = np.where(in_window, bounded, shaped)
         if cfg.overshoot_guard is not None:
             shaped = np.array(shaped, dtype=np.float64)
             moves = self.moves
