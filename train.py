@@ -259,7 +259,7 @@ def parse_args(argv: list[str] | None = None) -> dict[str, Any]:
         "--hold-change-limit-per-nm",
         type=POSITIVE_FLOAT,
         metavar="C",
-        help="for 20 ms after a move of h Nm ends, the applied residual stays within C h of its "
+        help="for 50 ms after a move of h Nm ends, the applied residual stays within C h of its "
         "value when the hold began, Eq. RL8 (default: off)",
     )
     add(

@@ -30,9 +30,10 @@ def yardstick_base(base: str) -> str:
     or :data:`YARDSTICK_FOR_PURE_RL` for pure RL."""
     return YARDSTICK_FOR_PURE_RL if base == "none" else base
 
-HOLD_CHANGE_WINDOW = 0.02
-"""T_c [s] of Eq. (RL8): how long after a move ends a_applied's change is bounded (a step's rise
-and peak under `arc` take at most 10 ms at every level; docs/residual.md)."""
+HOLD_CHANGE_WINDOW = 0.05
+"""T_c [s] of Eq. (RL8): how long after a move ends a_applied's change is bounded (the 10-50 ms
+after a move where the rate-limited residual slews and costs steps 1.5x `arc`'s error;
+docs/residual.md)."""
 
 CONFIG_FILE = "config.json"
 MODEL_FILE = "model.zip"
