@@ -11,15 +11,15 @@ the operating envelope (docs/envelope.md): seeded ``random-envelope`` scenarios,
 within ±40 % per episode, and the 64 envs split between ideal, realistic, noisier and undelayed
 sensors (``--nonidealities envelope``). ``--scenario random --nonidealities training --base
 drc-i --validation-suite validation --timesteps 4000000 --eval-freq 1000000
---hold-rate-limit-per-nm off --no-observe-applied --selection-mean-target 1
---selection-overshoot-margin off`` is the recipe of the earlier release. Every ``--eval-freq``
-decisions the model is validated on the suite ``validation-envelope`` (the envelope's families
-on scenarios and seeds of their own, never the sealed ``test``), and the model ranked first by
-Eq. (RL5″) is kept (no step segment more than 1 pp over the base's overshoot, then the lowest S
-of Eq. RL5′); control metrics go to TensorBoard next to the reward. Every file is written
-atomically, and every model zip carries a record binding it to its task (docs/residual.md,
-"Model files"); Ctrl-C or SIGTERM leaves a loadable ``checkpoint.zip`` that ``--resume``
-continues, and a failed or refused resume writes nothing.
+--hold-rate-limit-per-nm off --hold-change-limit-per-nm off --no-observe-applied
+--selection-mean-target 1 --selection-overshoot-margin off`` is the recipe of the earlier
+release. Every ``--eval-freq`` decisions the model is validated on the suite
+``validation-envelope`` (the envelope's families on scenarios and seeds of their own, never the
+sealed ``test``), and the model ranked first by Eq. (RL5″) is kept (no step segment more than 1
+pp over the base's overshoot, then the lowest S of Eq. RL5′); control metrics go to TensorBoard
+next to the reward. Every file is written atomically, and every model zip carries a record
+binding it to its task (docs/residual.md, "Model files"); Ctrl-C or SIGTERM leaves a loadable
+``checkpoint.zip`` that ``--resume`` continues, and a failed or refused resume writes nothing.
 
 Resuming trusts the file: ``--resume`` loads the checkpoint with stable-baselines3's full
 loader, which unpickles its ``data`` entry and can run code from it. Resume only checkpoints you
@@ -63,7 +63,7 @@ DEFAULTS: dict[str, Any] = {
     "hold_scale_per_nm": None,
     "hold_rate_limit": None,
     "hold_rate_limit_per_nm": 1e-4,
-    "hold_change_limit_per_nm": None,
+    "hold_change_limit_per_nm": 2e-3,
     "observe_applied": True,
     "residual_penalty": 0.02,
     "overshoot_penalty": 0.0,
@@ -93,11 +93,13 @@ DEFAULTS: dict[str, Any] = {
 }
 PURE_RL_DEFAULTS: dict[str, Any] = {
     "hold_rate_limit_per_nm": None,
+    "hold_change_limit_per_nm": None,
     "observe_applied": False,
     "selection_overshoot_margin": None,
 }
 """With ``--base none`` these options default to off (each can still be given): the residual is
-then the whole command, and a rate limit sized for a correction of ``arc``'s would freeze it.
+then the whole command, and a rate limit or a change bound (Eq. RL8) sized for a correction of
+``arc``'s would freeze it.
 Eq. (RL5″)'s margin keeps a residual from adding overshoot to its base; pure RL has no base,
 and no checkpoint of five pure-RL seeds was within the margin (the least excess: +29.8 pp), so
 the key ranked them by the excess alone and kept models with S up to 147 where S alone keeps
@@ -257,10 +259,11 @@ def parse_args(argv: list[str] | None = None) -> dict[str, Any]:
     )
     add(
         "--hold-change-limit-per-nm",
-        type=POSITIVE_FLOAT,
+        type=_or_off(POSITIVE_FLOAT),
         metavar="C",
         help="for 50 ms after a move of h Nm ends, the applied residual stays within C h of its "
-        "value when the hold began, Eq. RL8 (default: off)",
+        "value when the hold began, Eq. RL8; 'off' turns it off (default "
+        f"{DEFAULTS['hold_change_limit_per_nm']}; off with --base none)",
     )
     add(
         "--observe-applied",

@@ -1023,16 +1023,19 @@ def test_a_rate_limited_observe_applied_model_scores_the_same_in_validation_and_
 
 def test_train_defaults_are_the_adopted_recipe_and_pure_rl_drops_its_shapers():
     """train.py's defaults (docs/envelope.md, "The adopted recipe"): the residual's change
-    limited per Nm of the move, the agent told what was applied, and selection by Eq. (RL5″)
-    with m = 0.8 and a 1 pp overshoot margin. ``--base none`` has no base to correct, so the
-    rate limit, the applied-residual entry and the overshoot margin are off unless given
-    (selection by S of Eq. RL5′); 'off' turns either off."""
+    limited per Nm of the move and bounded for 50 ms after it (Eq. RL8, C = 2e-3 / Nm), the
+    agent told what was applied, and selection by Eq. (RL5″) with m = 0.8 and a 1 pp overshoot
+    margin. ``--base none`` has no base to correct, so the rate limit, the change bound, the
+    applied-residual entry and the overshoot margin are off unless given (selection by S of
+    Eq. RL5′); 'off' turns each off."""
     options = train.parse_args([])
     assert options["hold_rate_limit_per_nm"] == 1e-4 and options["observe_applied"] is True
+    assert options["hold_change_limit_per_nm"] == 2e-3
     assert options["selection_mean_target"] == 0.8
     assert options["selection_overshoot_margin"] == 1.0
     pure = train.parse_args(["--base", "none"])
     assert pure["hold_rate_limit_per_nm"] is None and pure["observe_applied"] is False
+    assert pure["hold_change_limit_per_nm"] is None
     assert pure["selection_overshoot_margin"] is None
     assert pure["selection_mean_target"] == 0.8
     asked = train.parse_args(
@@ -1041,6 +1044,8 @@ def test_train_defaults_are_the_adopted_recipe_and_pure_rl_drops_its_shapers():
     assert asked["hold_rate_limit_per_nm"] == 2e-4
     assert asked["selection_overshoot_margin"] == 1.0
     off = train.parse_args(
-        ["--hold-rate-limit-per-nm", "off", "--selection-overshoot-margin", "off"]
+        ["--hold-rate-limit-per-nm", "off", "--hold-change-limit-per-nm", "off",
+         "--selection-overshoot-margin", "off"]
     )
     assert off["hold_rate_limit_per_nm"] is None and off["selection_overshoot_margin"] is None
+    assert off["hold_change_limit_per_nm"] is None
