@@ -350,3 +350,18 @@ def test_evaluate_cli_values_are_checked_by_argparse(argv, message, capsys):
     with pytest.raises(SystemExit) as exit_:
         evaluate.parse_args(argv)
     assert exit_.value.code == 2 and message in capsys.readouterr().err
+
+
+def test_the_shipped_residual_is_a_run_of_train_pys_defaults():
+    """The README says ``models/residual`` is ``python train.py``'s recipe: every option of its
+    run but the seed and the paths is train.py's default now (a default that changes without a
+    newly shipped model, or a model shipped from another recipe, fails here)."""
+    run = json.loads((SHIPPED / "config.json").read_text())["options"]
+    defaults = train.parse_args([])
+    per_run = {"seed", "logdir", "out", "validation_reference", "resume", "override_config", "given"}
+    differing = {
+        key: (run.get(key), value)
+        for key, value in defaults.items()
+        if key not in per_run and run.get(key) != value
+    }
+    assert differing == {}
