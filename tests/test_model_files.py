@@ -358,7 +358,8 @@ def test_the_shipped_residual_is_a_run_of_train_pys_defaults():
     newly shipped model, or a model shipped from another recipe, fails here)."""
     run = json.loads((SHIPPED / "config.json").read_text())["options"]
     defaults = train.parse_args([])
-    per_run = {"seed", "logdir", "out", "validation_reference", "resume", "override_config", "given"}
+    per_run = {"seed", "logdir", "out", "validation_reference"}
+    per_run |= {"resume", "override_config", "given"}
     differing = {
         key: (run.get(key), value)
         for key, value in defaults.items()
