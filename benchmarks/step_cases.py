@@ -1,0 +1,91 @@
+"""Residual / ``arc`` IAE case by case on the selection suite ``validation-envelope`` (never
+``test``), with inference-only variants of the shapers: a diagnostic of docs/envelope.md
+("Where the residual stands on it", the step-like families case by case).
+
+    python benchmarks/step_cases.py models/residual                    # as trained (~3 min)
+    python benchmarks/step_cases.py models/residual --hold-window 100  # RL8 over the whole hold
+    python benchmarks/step_cases.py models/residual --settled-lowpass 0.05
+
+Prints the ratio of mean IAEs (rectangle rule, as the training engine's) for every case of the
+step-like families, then per family over all of the suite's families. The variants change the
+model's shapers at evaluation only, so they say what a shaper would do to this policy, not what
+a policy trained with it would learn:
+
+- ``--hold-window T``: Eq. (RL8)'s window T_c [s] instead of ``HOLD_CHANGE_WINDOW``;
+- ``--settled-lowpass alpha``: in holds past the RL8 window, a_applied is low-passed,
+  a_k = a_{k-1} + alpha (a_shaped - a_{k-1}).
+"""
+
+from __future__ import annotations
+
+import argparse
+import sys
+from pathlib import Path
+
+import numpy as np
+
+sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
+
+import agents.residual.shaping as shaping  # noqa: E402
+from agents import make_controller  # noqa: E402
+from agents.evaluation.runner import CONTROL_PERIOD, run_case  # noqa: E402
+from agents.evaluation.suites import suite  # noqa: E402
+from agents.residual import load_policy  # noqa: E402
+
+SUITE = "validation-envelope"
+STEP_LIKE = ("step", "step-reversal", "ramp", "randomized-40")
+
+
+def low_pass_settled_holds(alpha: float) -> None:
+    """Patch :class:`agents.residual.shaping.AppliedResidual` so that a_applied is low-passed
+    with ``alpha`` per control period in holds past Eq. (RL8)'s window."""
+    shaped = shaping.AppliedResidual.__call__
+
+    def call(self, action, base, obs=None):
+        previous = self.value.copy()
+        value = shaped(self, action, base, obs)
+        settled = self.held & (self._change_state["periods"] >= self._change_window)
+        self.value = np.where(settled, previous + alpha * (value - previous), value)
+        return self.value
+
+    shaping.AppliedResidual.__call__ = call
+
+
+def mean_iae(episodes) -> float:
+    """Mean over episodes of sum |tau - r| h (the training engine's rectangle rule) [N m s]."""
+    return float(np.mean([np.sum(np.abs(e.torque - e.torque_ref)[1:]) for e in episodes]))
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    parser.add_argument("model", help="a model folder (config.json, model.zip)")
+    parser.add_argument("--hold-window", type=float, metavar="T", help="Eq. RL8's T_c [s]")
+    parser.add_argument("--settled-lowpass", type=float, metavar="ALPHA")
+    args = parser.parse_args()
+    if args.hold_window is not None:
+        if not args.hold_window > 0:
+            parser.error(f"--hold-window must be > 0 s, got {args.hold_window}")
+        shaping.HOLD_CHANGE_WINDOW = args.hold_window
+    if args.settled_lowpass is not None:
+        if not 0 < args.settled_lowpass <= 1:
+            parser.error(f"--settled-lowpass must be in (0, 1], got {args.settled_lowpass}")
+        low_pass_settled_holds(args.settled_lowpass)
+    policies = {"arc": make_controller("arc"), "residual": load_policy(args.model)}
+    families: dict[str, list[tuple[float, float]]] = {}
+    for case in suite(SUITE):
+        episodes = run_case(case, policies).episodes
+        iae = {name: mean_iae(episodes[name]) * CONTROL_PERIOD for name in policies}
+        families.setdefault(case.family, []).append((iae["residual"], iae["arc"]))
+        if case.family in STEP_LIKE:
+            print(
+                f"{case.family:14s} {case.name:44s} arc {iae['arc'] * 1e3:7.3f} mNm s, "
+                f"residual / arc {iae['residual'] / iae['arc']:.3f}"
+            )
+    print(f"\nper family (ratio of mean IAEs over the cases of {SUITE}):")
+    for family, pairs in families.items():
+        ours, theirs = np.mean(pairs, axis=0)
+        print(f"  {family:20s} {ours / theirs:.3f}")
+
+
+if __name__ == "__main__":
+    main()
