@@ -5,11 +5,15 @@
     python benchmarks/step_cases.py models/residual                    # as trained (~3 min)
     python benchmarks/step_cases.py models/residual --hold-window 100  # RL8 over the whole hold
     python benchmarks/step_cases.py models/residual --settled-lowpass 0.05
+    python benchmarks/step_cases.py models/residual --split   # also by time since the move
 
 Prints the ratio of mean IAEs (rectangle rule, as the training engine's) for every case of the
 step-like families, then per family over all of the suite's families. The variants change the
 model's shapers at evaluation only, so they say what a shaper would do to this policy, not what
-a policy trained with it would learn:
+a policy trained with it would learn. ``--split`` adds, per step-like case, |tau - r| summed over
+the case's episodes in the windows of time since the last move of ``benchmarks/step_split.py``
+(``split_iae``; samples before the first move are in no window), ``arc``'s and the ratio.
+
 
 - ``--hold-window T``: Eq. (RL8)'s window T_c [s] instead of ``HOLD_CHANGE_WINDOW``;
 - ``--settled-lowpass alpha``: in holds past the RL8 window, a_applied is low-passed,
@@ -25,6 +29,8 @@ from pathlib import Path
 import numpy as np
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
+
+from step_split import EDGES, split_iae  # noqa: E402  (benchmarks/ is on sys.path)
 
 import agents.residual.shaping as shaping  # noqa: E402
 from agents import make_controller  # noqa: E402
@@ -51,9 +57,11 @@ def low_pass_settled_holds(alpha: float) -> None:
     shaping.AppliedResidual.__call__ = call
 
 
-def mean_iae(episodes) -> float:
-    """Mean over episodes of sum |tau - r| h (the training engine's rectangle rule) [N m s]."""
-    return float(np.mean([np.sum(np.abs(e.torque - e.torque_ref)[1:]) for e in episodes]))
+def mean_iae(episodes, control_period: float) -> float:
+    """Mean over episodes of sum_k |tau_k - r_k| h, k >= 1 (the training engine's rectangle
+    rule) [N m s]."""
+    errors = [np.sum(np.abs(e.torque - e.torque_ref)[1:]) for e in episodes]
+    return float(np.mean(errors)) * control_period
 
 
 def main() -> None:
@@ -61,6 +69,7 @@ def main() -> None:
     parser.add_argument("model", help="a model folder (config.json, model.zip)")
     parser.add_argument("--hold-window", type=float, metavar="T", help="Eq. RL8's T_c [s]")
     parser.add_argument("--settled-lowpass", type=float, metavar="ALPHA")
+    parser.add_argument("--split", action="store_true", help="also by time since the move")
     args = parser.parse_args()
     if args.hold_window is not None:
         if not args.hold_window > 0:
@@ -74,13 +83,22 @@ def main() -> None:
     families: dict[str, list[tuple[float, float]]] = {}
     for case in suite(SUITE):
         episodes = run_case(case, policies).episodes
-        iae = {name: mean_iae(episodes[name]) * CONTROL_PERIOD for name in policies}
+        iae = {name: mean_iae(episodes[name], CONTROL_PERIOD) for name in policies}
         families.setdefault(case.family, []).append((iae["residual"], iae["arc"]))
-        if case.family in STEP_LIKE:
-            print(
-                f"{case.family:14s} {case.name:44s} arc {iae['arc'] * 1e3:7.3f} mNm s, "
-                f"residual / arc {iae['residual'] / iae['arc']:.3f}"
-            )
+        if case.family not in STEP_LIKE:
+            continue
+        print(
+            f"{case.family:14s} {case.name:44s} arc {iae['arc'] * 1e3:7.3f} mNm s, "
+            f"residual / arc {iae['residual'] / iae['arc']:.3f}"
+        )
+        if args.split:
+            windows = {
+                name: np.sum([split_iae(e, CONTROL_PERIOD) for e in episodes[name]], axis=0)
+                for name in policies
+            }
+            arc = " ".join(f"{x * 1e3:6.2f}" for x in windows["arc"])
+            ratio = " ".join(f"{x:6.3f}" for x in windows["residual"] / windows["arc"])
+            print(f"    windows {EDGES} s: arc [mNm s] {arc}; residual / arc {ratio}")
     print(f"\nper family (ratio of mean IAEs over the cases of {SUITE}):")
     for family, pairs in families.items():
         ours, theirs = np.mean(pairs, axis=0)
