@@ -65,6 +65,7 @@ DEFAULTS: dict[str, Any] = {
     "hold_rate_limit_per_nm": 1e-4,
     "hold_change_limit_per_nm": 2e-3,
     "observe_applied": True,
+    "observe_noise": False,
     "residual_penalty": 0.02,
     "overshoot_penalty": 0.0,
     "switch_gate": False,
@@ -272,6 +273,12 @@ def parse_args(argv: list[str] | None = None) -> dict[str, Any]:
         "instead of its last action, entry 17 of Eq. RL2 (default "
         + ("on" if DEFAULTS["observe_applied"] else "off")
         + "; off with --base none)",
+    )
+    add(
+        "--observe-noise",
+        action=argparse.BooleanOptionalAction,
+        help="end the agent's observation with the sensor noise measured on the deflection "
+        "reading, Eq. RL9 (default " + ("on" if DEFAULTS["observe_noise"] else "off") + ")",
     )
     add(
         "--residual-penalty",

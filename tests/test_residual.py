@@ -1021,6 +1021,92 @@ def test_a_rate_limited_observe_applied_model_scores_the_same_in_validation_and_
     assert scores.iae[case.family] == pytest.approx(np.mean(iae), rel=1e-6)
 
 
+def test_the_noise_estimate_measures_white_noise_and_ignores_smooth_motion():
+    """Eq. (RL9): sigma of white noise on the deflection reading, in units of 2 urad (on
+    average over time within a few percent; each reading is a 10 ms average, so it scatters
+    more); 0 to rounding where the reading moves as a quadratic in time (a settled hold, a
+    ramp, a constant acceleration); each row on its own, restarted by ``reset_rows``."""
+    from agents.residual.features import NoiseEstimate
+    from dvsa_gym.observation import ObservationLayout
+
+    layout = ObservationLayout()
+    estimate = NoiseEstimate(3, 1e-4, layout.deflection)
+    obs = np.zeros((3, layout.size))
+    rng = np.random.default_rng(0)
+    values = []
+    for k in range(5000):
+        t = k * 1e-4
+        obs[0, layout.deflection] = 2e-6 * rng.standard_normal()
+        obs[1, layout.deflection] = 1e-3 + 0.5 * t - 20.0 * t * t
+        obs[2, layout.deflection] = 6e-6 * rng.standard_normal() + 1e-3 * np.sin(20 * np.pi * t)
+        estimate.update(obs)
+        values.append(estimate.value.copy())
+    mean = np.mean(values[1000:], axis=0)
+    assert mean[0] == pytest.approx(1.0, rel=0.03)
+    assert np.max(np.asarray(values)[:, 1]) < 1e-3
+    assert mean[2] == pytest.approx(3.0, rel=0.03)
+    estimate.reset_rows(np.array([True, False, False]))
+    assert estimate.value[0] == 0.0 and estimate.value[2] > 2.0
+
+
+def test_observe_noise_ends_the_observation_with_the_noise_estimate():
+    """With ``observe_noise`` the last entry of Eq. (RL2) is Eq. (RL9) on the readings: near 0
+    with exact sensors (only the motion's third difference), about 1 with the realistic ones
+    and about 3 with the noisy preset; it is in the signature only when on."""
+    from agents.residual.features import NOISE_FEATURE, feature_names
+
+    assert NOISE_FEATURE not in feature_names(ResidualConfig())
+    assert "observe_noise" not in ResidualConfig().env_signature()
+    seen = {}
+    for preset in ("envelope-ideal", "envelope", "envelope-noisy"):
+        config = ResidualConfig(base="arc", nonidealities=preset, observe_noise=True)
+        assert feature_names(config)[-1] == NOISE_FEATURE
+        assert config.env_signature()["observe_noise"] is True
+        engine = ResidualEngine(config, 2, seeds=[0, 1])
+        obs = engine.reset()
+        assert obs.shape[1] == len(feature_names(config))
+        for _ in range(300):
+            obs, *_ = engine.step(np.zeros(2), autoreset=False)
+        np.testing.assert_array_equal(obs[:, -1], engine.noise.value.astype(np.float32))
+        seen[preset] = obs[:, -1]
+    assert np.all(seen["envelope-ideal"] < 0.2)
+    assert np.all((seen["envelope"] > 0.7) & (seen["envelope"] < 1.5))
+    assert np.all((seen["envelope-noisy"] > 2.2) & (seen["envelope-noisy"] < 4.0))
+    with pytest.raises(ValueError, match="observe_noise"):
+        ResidualConfig(observe_noise=1)
+
+
+def test_an_observe_noise_model_scores_the_same_in_validation_and_evaluate(tmp_path):
+    """The deployed policy keeps Eq. (RL9) over every control period as the training engine
+    does: a perturbed ``--observe-noise`` model scores the same IAE both ways."""
+    import torch
+    from stable_baselines3 import PPO
+
+    from agents.evaluation import run_case
+    from agents.residual import model_actor
+    from agents.residual.policy import ResidualPolicy
+    from agents.residual.validation import FamilyValidator
+
+    out = tmp_path / "model"
+    flags = ["--base", "arc", "--observe-noise"]
+    assert train.main([*TINY, *flags, "--out", str(out), "--logdir", str(tmp_path / "r")]) == 0
+    model = PPO.load(out / "model.zip", device="cpu")
+    generator = torch.Generator().manual_seed(1)
+    with torch.no_grad():
+        for parameter in model.policy.parameters():
+            parameter += 0.3 * torch.randn(parameter.shape, generator=generator)
+    loaded = load_policy(out)
+    policy = ResidualPolicy(model, loaded.config, loaded.params)
+    assert policy.config.observe_noise
+    (case,) = _tiny_suite()[:1]
+    scores = FamilyValidator(policy.config, (case,)).run(model_actor(model))
+    result = run_case(case, {"residual": policy})
+    iae = [np.sum(np.abs(e.torque - e.torque_ref)[1:]) * 1e-4 for e in result.episodes["residual"]]
+    base = FamilyValidator(policy.config, (case,)).run_base()
+    assert scores.iae[case.family] != pytest.approx(base.iae[case.family], rel=1e-3)
+    assert scores.iae[case.family] == pytest.approx(np.mean(iae), rel=1e-6)
+
+
 def test_train_defaults_are_the_adopted_recipe_and_pure_rl_drops_its_shapers():
     """train.py's defaults (docs/envelope.md, "The adopted recipe"): the residual's change
     limited per Nm of the move and bounded for 50 ms after it (Eq. RL8, C = 2e-3 / Nm), the

@@ -50,6 +50,7 @@ FIELDS_ADDED_LATER: dict[str, Any] = {
     "hold_rate_limit_per_nm": None,
     "hold_change_limit_per_nm": None,
     "observe_applied": False,
+    "observe_noise": False,
 }
 """Fields of :class:`ResidualConfig` added after model files were written, with the value that
 such files had in effect: a task record leaves a field out at that value
@@ -63,6 +64,7 @@ OPTIONAL_SIGNATURE_FIELDS = (
     "hold_change_limit_per_nm",
     "overshoot_guard",
     "observe_applied",
+    "observe_noise",
 )
 """Fields added later that change what an action does or what an observation entry means: in
 the signature when not at their earlier value."""
@@ -108,6 +110,9 @@ class ResidualConfig:
             began; None = off, the default.
         observe_applied: entry 17 of Eq. (RL2) is a_applied of the last control period (what
             the shapers let through) instead of the agent's last action; off by default.
+        observe_noise: the observation ends with the noise estimate of Eq. (RL9), the sensor
+            noise measured on the deflection reading (the policy cannot see a noise level in
+            one reading); off by default.
         level_scales: s of Eq. (RL1) per stiffness level (one value per level, each in (0, 1]),
             chosen by the measured level; () = ``residual_scale`` at every level, the default.
         residual_penalty: c_a of Eq. (RL3), the weight of -c_a a^2 in the agent's reward.
@@ -138,6 +143,7 @@ class ResidualConfig:
     hold_rate_limit_per_nm: float | None = None
     hold_change_limit_per_nm: float | None = None
     observe_applied: bool = False
+    observe_noise: bool = False
     residual_penalty: float = 0.0
     overshoot_penalty: float = 0.0
     switch_gate: bool = False
@@ -157,6 +163,8 @@ class ResidualConfig:
             raise ValueError(f"switch_gate must be True or False, got {self.switch_gate!r}")
         if not isinstance(self.observe_applied, bool):
             raise ValueError(f"observe_applied must be True or False, got {self.observe_applied!r}")
+        if not isinstance(self.observe_noise, bool):
+            raise ValueError(f"observe_noise must be True or False, got {self.observe_noise!r}")
         if not isinstance(self.preview, bool):
             raise ValueError(f"preview must be True or False, got {self.preview!r}")
         if not (math.isfinite(self.residual_penalty) and self.residual_penalty >= 0.0):

@@ -17,7 +17,7 @@ from numba import njit
 
 from agents.classical import make_controller
 from agents.residual.config import ResidualConfig
-from agents.residual.features import features
+from agents.residual.features import NoiseEstimate, features
 from agents.residual.moves import fresh_moves, overshoot_cost, reset_rows
 from agents.residual.shaping import AppliedResidual
 from dvsa_gym.generators import RowGenerators
@@ -145,6 +145,12 @@ class ResidualEngine:
         self.base_level = np.zeros(num_envs, dtype=np.intp)
         self.previous_action = np.zeros(num_envs)
         self.applied = AppliedResidual(config, num_envs, self.layout)
+        self.noise = (
+            NoiseEstimate(num_envs, config.control_period, self.layout.deflection)
+            if config.observe_noise
+            else None
+        )
+        """Eq. (RL9) on the readings, with ``observe_noise`` (else None)."""
         self._episode_stats = self._zero_stats(num_envs)
         self._level_stiffness = np.asarray(self.params.level_stiffness, dtype=np.float64)
         self._truth = np.empty((len(TRUTH_KEYS), num_envs))
@@ -186,6 +192,9 @@ class ResidualEngine:
         self._episode_stats = self._zero_stats(self.num_envs)
         self._moves = fresh_moves(self.num_envs)
         self.obs = self.task.observation(self._rngs)
+        if self.noise is not None:
+            self.noise.reset_rows()
+            self.noise.update(self.obs)
         self._plan_base()
         return self.agent_observation()
 
@@ -208,6 +217,7 @@ class ResidualEngine:
             self.applied.observed_lowpass,
             self._level_stiffness,
             self.config.preview,
+            None if self.noise is None else self.noise.value,
         )
 
     def step(
@@ -276,6 +286,8 @@ class ResidualEngine:
                 stats["steps"],
             )
             self.obs = obs
+            if self.noise is not None:
+                self.noise.update(obs, ~ended)
             self._plan_base()
         mean_reward = np.empty(n)
         any_done = finish_decision(
@@ -310,4 +322,7 @@ class ResidualEngine:
         reset_rows(self._moves, fresh_moves, mask)
         fresh = self.task.observation(self._rngs)
         self.obs = np.where(mask[:, None], fresh, self.obs)
+        if self.noise is not None:
+            self.noise.reset_rows(mask)
+            self.noise.update(self.obs, mask)
         self._plan_base()

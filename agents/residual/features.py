@@ -4,6 +4,7 @@ controller's state (docs/residual.md)."""
 from __future__ import annotations
 
 import functools
+import math
 from typing import TYPE_CHECKING, Any
 
 import numpy as np
@@ -53,6 +54,16 @@ FEATURE_NAMES = (
 
 LOWPASS_FEATURE = "residual low-pass m of Eq. (RL4)"
 """The 26th entry, present only with the high-pass on (``residual_highpass`` > 0)."""
+NOISE_FEATURE = "measured deflection noise, Eq. (RL9) / 2 urad"
+"""The last entry, present only with ``observe_noise``: the sensor noise the controller
+measures on its deflection reading (:class:`NoiseEstimate`)."""
+NOISE_UNIT = 2.0e-6
+"""[rad] the scale of :data:`NOISE_FEATURE`: the realistic preset's deflection noise sigma."""
+NOISE_TIME_CONSTANT = 0.01
+"""tau_n [s] of Eq. (RL9): the averaging time of the noise estimate."""
+NOISE_TAPS = (1.0, -3.0, 3.0, -1.0)
+"""The third difference of Eq. (RL9), newest sample first; it passes white noise with gain
+sum(c^2) = 20 and cancels any quadratic in time."""
 
 
 PREVIEW_OFF = " (off: 0)"
@@ -68,7 +79,78 @@ def feature_names(config: ResidualConfig) -> tuple[str, ...]:
         )
     if config.observe_applied:
         names = tuple(APPLIED_FEATURE if name == PREVIOUS_ACTION else name for name in names)
-    return (*names, LOWPASS_FEATURE) if config.residual_highpass > 0 else names
+    if config.residual_highpass > 0:
+        names = (*names, LOWPASS_FEATURE)
+    return (*names, NOISE_FEATURE) if config.observe_noise else names
+
+
+class NoiseEstimate:
+    """Eq. (RL9), per row: the standard deviation of the noise on the measured deflection z_1,
+    from the readings alone (docs/residual.md, "The noise estimate").
+
+    e_k = z_k - 3 z_(k-1) + 3 z_(k-2) - z_(k-3) cancels the motion (any quadratic in time) and
+    passes white noise of sigma with variance 20 sigma^2; v is e^2 averaged over tau_n by a
+    first-order filter with weight beta = T / tau_n, bias-corrected as Adam's moments are (so
+    the estimate is the plain mean of e^2 over a row's first readings):
+    sigma_hat = sqrt(v / (20 (1 - (1 - beta)^n))) over the n differences so far (0 before the
+    first). The observation's entry is sigma_hat / :data:`NOISE_UNIT`.
+
+    Call :meth:`update` once per control period with the observation, and :meth:`reset_rows`
+    where an episode starts (before its first :meth:`update`).
+    """
+
+    def __init__(self, num_envs: int, control_period: float, column: int) -> None:
+        self.beta = control_period / NOISE_TIME_CONSTANT
+        self._column = column
+        self.history = np.zeros((num_envs, len(NOISE_TAPS) - 1))
+        """z_(k-1), z_(k-2), z_(k-3) of each row."""
+        self.readings = np.zeros(num_envs, dtype=np.int64)
+        self.mean_square = np.zeros(num_envs)
+        """v of Eq. (RL9)."""
+        self.value = np.zeros(num_envs)
+        """sigma_hat / NOISE_UNIT after the latest update."""
+
+    def reset_rows(self, mask: np.ndarray | None = None) -> None:
+        rows = slice(None) if mask is None else np.asarray(mask, dtype=bool)
+        self.history[rows] = 0.0
+        self.readings[rows] = 0
+        self.mean_square[rows] = 0.0
+        self.value[rows] = 0.0
+
+    def update(self, obs: np.ndarray, mask: np.ndarray | None = None) -> None:
+        """Take this period's reading of every row (or of the rows in ``mask``) from ``obs``."""
+        rows = np.ones(obs.shape[0], dtype=bool) if mask is None else np.asarray(mask, bool)
+        update_noise(
+            np.ascontiguousarray(obs[:, self._column], dtype=np.float64),
+            rows,
+            self.beta,
+            self.history,
+            self.readings,
+            self.mean_square,
+            self.value,
+        )
+
+
+@njit(cache=True, error_model="numpy")
+def update_noise(reading, rows, beta, history, readings, mean_square, value):
+    """One reading of Eq. (RL9) for the ``rows`` (N,) bool of :class:`NoiseEstimate`'s arrays,
+    in place."""
+    taps = len(NOISE_TAPS) - 1
+    for i in range(reading.shape[0]):
+        if not rows[i]:
+            continue
+        z = reading[i]
+        n = readings[i]
+        if n >= taps:  # a full third difference
+            e = z - 3.0 * history[i, 0] + 3.0 * history[i, 1] - history[i, 2]
+            count = n - taps + 1
+            mean_square[i] += beta * (e * e - mean_square[i])
+            unbiased = mean_square[i] / (1.0 - (1.0 - beta) ** count)
+            value[i] = math.sqrt(unbiased / 20.0) / NOISE_UNIT
+        history[i, 2] = history[i, 1]
+        history[i, 1] = history[i, 0]
+        history[i, 0] = z
+        readings[i] = n + 1
 
 
 def features(
@@ -81,17 +163,20 @@ def features(
     lowpass: np.ndarray | None = None,
     level_stiffness: np.ndarray | None = None,
     preview: bool = True,
+    noise: np.ndarray | None = None,
 ) -> np.ndarray:
     """Eq. (RL2): the agent's scaled observation (N, 25) from the env observation (N, 13) and
     the base controller's own state (its prefiltered torque target and supervisor phase); with
-    ``lowpass`` (the high-pass on), m of Eq. (RL4) is a 26th entry; with ``preview`` False
-    the preview entries 1-4 are 0 (``ResidualConfig.preview``). ``level_stiffness``, if
-    given, is ``np.asarray(params.level_stiffness)`` computed once by the caller (it is
-    rebuilt from ``params`` on every call otherwise). One compiled pass,
+    ``lowpass`` (the high-pass on), m of Eq. (RL4) is a 26th entry; with ``noise`` (the
+    :attr:`NoiseEstimate.value` of ``observe_noise``) the noise estimate of Eq. (RL9) is the
+    last; with ``preview`` False the preview entries 1-4 are 0 (``ResidualConfig.preview``).
+    ``level_stiffness``, if given, is ``np.asarray(params.level_stiffness)`` computed once by
+    the caller (it is rebuilt from ``params`` on every call otherwise). One compiled pass,
     :func:`fill_features`."""
     obs = np.asarray(obs, dtype=np.float64)
     n = obs.shape[0]
-    out = np.zeros((n, len(FEATURE_NAMES) + (lowpass is not None)), dtype=np.float32)
+    extra = (lowpass is not None) + (noise is not None)
+    out = np.zeros((n, len(FEATURE_NAMES) + extra), dtype=np.float32)
     if level_stiffness is None:
         level_stiffness = np.asarray(params.level_stiffness, dtype=np.float64)
     has_base = base is not None
@@ -108,6 +193,7 @@ def features(
         base.phase if has_base else _NO_PHASES,
         _NO_FLOATS if lowpass is None else lowpass,
         bool(preview),
+        _NO_FLOATS if noise is None else np.asarray(noise, dtype=np.float64).reshape(n),
     )
     return out
 
@@ -162,13 +248,15 @@ def fill_features(
     phase,
     lowpass,
     preview,
+    noise,
 ):
-    """Eq. (RL2) for every row into ``out`` (N, 25 or 26) float32, zero on entry: the entries
+    """Eq. (RL2) for every row into ``out`` (N, 25 to 27) float32, zero on entry: the entries
     of :data:`FEATURE_NAMES` in their order (the stiffness K^ of the measured level, clipped to
     [0, L - 1], scales the deflection rate; the level one-hot and the per-level base command
     use level min(level, 3)); with ``has_base`` entries 18-20 from the base controller's
     ``last_target`` tau_d and ``phase``; m of Eq. (RL4) from ``lowpass`` as entry 25 when
-    ``out`` has 26 columns; the preview entries 1-4 only with ``preview`` (else they stay 0);
+    it is not empty, then the noise estimate of Eq. (RL9) from ``noise`` when it is not empty;
+    the preview entries 1-4 only with ``preview`` (else they stay 0);
     then every entry clipped to [-10, 10]."""
     ref_col, preview_col, torque_col, rate_col = columns[0], columns[1], columns[2], columns[3]
     motor_col, load_col, level_col, requested_col = columns[4], columns[5], columns[6], columns[7]
@@ -199,8 +287,12 @@ def fill_features(
             out[i, 20] = phase[i] == SWITCH
         for k in range(4):
             out[i, 21 + k] = out[i, 10 + k] * out[i, 16]
-        if size > len(FEATURE_NAMES):
-            out[i, 25] = lowpass[i]
+        k = len(FEATURE_NAMES)
+        if lowpass.shape[0] > 0:
+            out[i, k] = lowpass[i]
+            k += 1
+        if noise.shape[0] > 0:
+            out[i, k] = noise[i]
         for k in range(size):
             value = out[i, k]
             if value < -10.0:

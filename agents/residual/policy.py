@@ -12,7 +12,7 @@ import numpy as np
 
 from agents.classical import make_controller
 from agents.residual.config import MODEL_FILE, ResidualConfig, load_config
-from agents.residual.features import features
+from agents.residual.features import NoiseEstimate, features
 from agents.residual.shaping import AppliedResidual
 from dvsa_gym.observation import ObservationLayout
 from dvsa_gym.params import DVSAParams
@@ -53,6 +53,11 @@ class ResidualPolicy:
         self._count = np.zeros(num_envs, dtype=np.int64)
         self._action = np.zeros(num_envs)
         self._applied = AppliedResidual(self.config, num_envs, self.layout)
+        self._noise = (
+            NoiseEstimate(num_envs, self.config.control_period, self.layout.deflection)
+            if self.config.observe_noise
+            else None
+        )
         if self.base is not None:
             self.base.reset(num_envs)
 
@@ -69,10 +74,14 @@ class ResidualPolicy:
                 self._count[start] = 0
                 self._action[start] = 0.0
                 self._applied.reset_rows(start)
+                if self._noise is not None:
+                    self._noise.reset_rows(start)
                 if self.base is not None:
                     self.base.reset_rows(start)
         if not np.isfinite(obs).all():
             raise ValueError("observation must be finite")
+        if self._noise is not None:  # Eq. (RL9) takes every period's reading
+            self._noise.update(obs)
         if self.base is None:
             u_base = np.zeros(n)
             level = np.rint(obs[:, self.layout.requested_level]).astype(np.int64)
@@ -89,6 +98,7 @@ class ResidualPolicy:
                 self.base,
                 self._applied.observed_lowpass,
                 preview=self.config.preview,
+                noise=None if self._noise is None else self._noise.value,
             )
             act = self._actors[bool(deterministic)](agent_obs)
             self._action = np.where(decide, act, self._action)
