@@ -6,6 +6,7 @@
     python benchmarks/step_cases.py models/residual --hold-window 100  # RL8 over the whole hold
     python benchmarks/step_cases.py models/residual --settled-lowpass 0.05
     python benchmarks/step_cases.py models/residual --split   # also by time since the move
+    python benchmarks/step_cases.py models/residual --quiet-levels 0 1 2  # residual at level 3 only
 
 Prints the ratio of mean IAEs (rectangle rule, as the training engine's) for every case of the
 step-like families, then per family over all of the suite's families. The variants change the
@@ -18,6 +19,8 @@ the case's episodes in the windows of time since the last move of ``benchmarks/s
 - ``--hold-window T``: Eq. (RL8)'s window T_c [s] instead of ``HOLD_CHANGE_WINDOW``;
 - ``--settled-lowpass alpha``: in holds past the RL8 window, a_applied is low-passed,
   a_k = a_{k-1} + alpha (a_shaped - a_{k-1}).
+- ``--quiet-levels L ...``: a_applied is 0 while the measured level is one of these (what the
+  residual at those levels is worth, family by family).
 """
 
 from __future__ import annotations
@@ -37,6 +40,8 @@ from agents import make_controller  # noqa: E402
 from agents.evaluation.runner import CONTROL_PERIOD, run_case  # noqa: E402
 from agents.evaluation.suites import suite  # noqa: E402
 from agents.residual import load_policy  # noqa: E402
+from dvsa_gym.observation import ObservationLayout  # noqa: E402
+from dvsa_gym.params import DVSAParams  # noqa: E402
 
 SUITE = "validation-envelope"
 STEP_LIKE = ("step", "step-reversal", "ramp", "randomized-40")
@@ -57,6 +62,21 @@ def low_pass_settled_holds(alpha: float) -> None:
     shaping.AppliedResidual.__call__ = call
 
 
+def quiet_levels(levels: tuple[int, ...], column: int) -> None:
+    """Patch :class:`agents.residual.shaping.AppliedResidual` so that a_applied is 0 wherever
+    the measured stiffness level (observation column ``column``) is one of ``levels``: the
+    base alone there, the residual elsewhere."""
+    shaped = shaping.AppliedResidual.__call__
+    quiet = np.asarray(levels, dtype=np.float64)
+
+    def call(self, action, base, obs=None):
+        value = shaped(self, action, base, obs)
+        self.value = np.where(np.isin(obs[:, column], quiet), 0.0, value)
+        return self.value
+
+    shaping.AppliedResidual.__call__ = call
+
+
 def mean_iae(episodes, control_period: float) -> float:
     """Mean over episodes of sum_k |tau_k - r_k| h, k >= 1 (the training engine's rectangle
     rule) [N m s]."""
@@ -70,6 +90,9 @@ def main() -> None:
     parser.add_argument("--hold-window", type=float, metavar="T", help="Eq. RL8's T_c [s]")
     parser.add_argument("--settled-lowpass", type=float, metavar="ALPHA")
     parser.add_argument("--split", action="store_true", help="also by time since the move")
+    parser.add_argument(
+        "--quiet-levels", type=int, nargs="+", metavar="L", help="a_applied = 0 at these levels"
+    )
     args = parser.parse_args()
     if args.hold_window is not None:
         if not args.hold_window > 0:
@@ -79,6 +102,10 @@ def main() -> None:
         if not 0 < args.settled_lowpass <= 1:
             parser.error(f"--settled-lowpass must be in (0, 1], got {args.settled_lowpass}")
         low_pass_settled_holds(args.settled_lowpass)
+    if args.quiet_levels is not None:
+        if not all(0 <= level < DVSAParams().num_levels for level in args.quiet_levels):
+            parser.error(f"--quiet-levels must be levels in [0, 3], got {args.quiet_levels}")
+        quiet_levels(tuple(args.quiet_levels), ObservationLayout().stiffness_level)
     policies = {"arc": make_controller("arc"), "residual": load_policy(args.model)}
     families: dict[str, list[tuple[float, float]]] = {}
     for case in suite(SUITE):
