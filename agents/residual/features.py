@@ -86,7 +86,7 @@ def feature_names(config: ResidualConfig) -> tuple[str, ...]:
 
 class NoiseEstimate:
     """Eq. (RL9), per row: the standard deviation of the noise on the measured deflection z_1,
-    from the readings alone (docs/residual.md, "The noise estimate").
+    from the readings alone (docs/residual.md, Eq. RL9).
 
     e_k = z_k - 3 z_(k-1) + 3 z_(k-2) - z_(k-3) cancels the motion (any quadratic in time) and
     passes white noise of sigma with variance 20 sigma^2; v is e^2 averaged over tau_n by a
