@@ -103,8 +103,9 @@ def main() -> None:
             parser.error(f"--settled-lowpass must be in (0, 1], got {args.settled_lowpass}")
         low_pass_settled_holds(args.settled_lowpass)
     if args.quiet_levels is not None:
-        if not all(0 <= level < DVSAParams().num_levels for level in args.quiet_levels):
-            parser.error(f"--quiet-levels must be levels in [0, 3], got {args.quiet_levels}")
+        top = DVSAParams().num_levels - 1
+        if not all(0 <= level <= top for level in args.quiet_levels):
+            parser.error(f"--quiet-levels must be levels in [0, {top}], got {args.quiet_levels}")
         quiet_levels(tuple(args.quiet_levels), ObservationLayout().stiffness_level)
     policies = {"arc": make_controller("arc"), "residual": load_policy(args.model)}
     families: dict[str, list[tuple[float, float]]] = {}
