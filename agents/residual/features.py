@@ -62,8 +62,9 @@ NOISE_UNIT = 2.0e-6
 NOISE_TIME_CONSTANT = 0.01
 """tau_n [s] of Eq. (RL9): the averaging time of the noise estimate."""
 NOISE_TAPS = (1.0, -3.0, 3.0, -1.0)
-"""The third difference of Eq. (RL9), newest sample first; it passes white noise with gain
-sum(c^2) = 20 and cancels any quadratic in time."""
+"""The third difference of Eq. (RL9), newest sample first; it cancels any quadratic in time."""
+NOISE_GAIN = sum(c * c for c in NOISE_TAPS)
+"""sum(c^2) = 20: the variance the third difference gives white noise of unit variance."""
 
 
 PREVIEW_OFF = " (off: 0)"
@@ -142,13 +143,15 @@ def update_noise(reading, rows, beta, history, readings, mean_square, value):
         z = reading[i]
         n = readings[i]
         if n >= taps:  # a full third difference
-            e = z - 3.0 * history[i, 0] + 3.0 * history[i, 1] - history[i, 2]
+            e = NOISE_TAPS[0] * z
+            for j in range(taps):
+                e += NOISE_TAPS[j + 1] * history[i, j]
             count = n - taps + 1
             mean_square[i] += beta * (e * e - mean_square[i])
             unbiased = mean_square[i] / (1.0 - (1.0 - beta) ** count)
-            value[i] = math.sqrt(unbiased / 20.0) / NOISE_UNIT
-        history[i, 2] = history[i, 1]
-        history[i, 1] = history[i, 0]
+            value[i] = math.sqrt(unbiased / NOISE_GAIN) / NOISE_UNIT
+        for j in range(taps - 1, 0, -1):
+            history[i, j] = history[i, j - 1]
         history[i, 0] = z
         readings[i] = n + 1
 
