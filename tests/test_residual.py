@@ -989,10 +989,24 @@ def test_observe_applied_shows_the_agent_the_residual_the_shapers_let_through():
         ResidualConfig(observe_applied=1)
 
 
-def test_a_rate_limited_observe_applied_model_scores_the_same_in_validation_and_evaluate(tmp_path):
-    """The deployed policy (``evaluate.py``) rebuilds a_applied and entry 17 as the training
-    engine does: a trained folder with the per-move rate limit and ``--observe-applied``, its
-    weights perturbed so that the residual is not zero, scores the same IAE both ways."""
+@pytest.mark.parametrize(
+    ("flags", "trained_as"),
+    [
+        (
+            ["--hold-rate-limit-per-nm", "1e-3", "--observe-applied"],
+            lambda c: c.observe_applied and c.hold_rate_limit_per_nm == 1e-3,
+        ),
+        (["--observe-noise"], lambda c: c.observe_noise),
+    ],
+    ids=["rate-limited-observe-applied", "observe-noise"],
+)
+def test_a_model_with_policy_state_scores_the_same_in_validation_and_evaluate(
+    tmp_path, flags, trained_as
+):
+    """The deployed policy (``evaluate.py``) rebuilds the state that the training engine keeps
+    across control periods, a_applied and entry 17 (a rate-limited ``--observe-applied``
+    model) or Eq. (RL9)'s noise estimate (``--observe-noise``): a trained folder, its weights
+    perturbed so that the residual is not zero, scores the same IAE both ways."""
     import torch
     from stable_baselines3 import PPO
 
@@ -1002,7 +1016,7 @@ def test_a_rate_limited_observe_applied_model_scores_the_same_in_validation_and_
     from agents.residual.validation import FamilyValidator
 
     out = tmp_path / "model"
-    flags = ["--base", "arc", "--hold-rate-limit-per-nm", "1e-3", "--observe-applied"]
+    flags = ["--base", "arc", *flags]
     assert train.main([*TINY, *flags, "--out", str(out), "--logdir", str(tmp_path / "r")]) == 0
     model = PPO.load(out / "model.zip", device="cpu")
     generator = torch.Generator().manual_seed(1)
@@ -1011,7 +1025,7 @@ def test_a_rate_limited_observe_applied_model_scores_the_same_in_validation_and_
             parameter += 0.3 * torch.randn(parameter.shape, generator=generator)
     loaded = load_policy(out)
     policy = ResidualPolicy(model, loaded.config, loaded.params)  # the perturbed weights
-    assert policy.config.observe_applied and policy.config.hold_rate_limit_per_nm == 1e-3
+    assert trained_as(policy.config)
     (case,) = _tiny_suite()[:1]
     scores = FamilyValidator(policy.config, (case,)).run(model_actor(model))
     result = run_case(case, {"residual": policy})
@@ -1074,37 +1088,6 @@ def test_observe_noise_ends_the_observation_with_the_noise_estimate():
     assert np.all((seen["envelope-noisy"] > 2.2) & (seen["envelope-noisy"] < 4.0))
     with pytest.raises(ValueError, match="observe_noise"):
         ResidualConfig(observe_noise=1)
-
-
-def test_an_observe_noise_model_scores_the_same_in_validation_and_evaluate(tmp_path):
-    """The deployed policy keeps Eq. (RL9) over every control period as the training engine
-    does: a perturbed ``--observe-noise`` model scores the same IAE both ways."""
-    import torch
-    from stable_baselines3 import PPO
-
-    from agents.evaluation import run_case
-    from agents.residual import model_actor
-    from agents.residual.policy import ResidualPolicy
-    from agents.residual.validation import FamilyValidator
-
-    out = tmp_path / "model"
-    flags = ["--base", "arc", "--observe-noise"]
-    assert train.main([*TINY, *flags, "--out", str(out), "--logdir", str(tmp_path / "r")]) == 0
-    model = PPO.load(out / "model.zip", device="cpu")
-    generator = torch.Generator().manual_seed(1)
-    with torch.no_grad():
-        for parameter in model.policy.parameters():
-            parameter += 0.3 * torch.randn(parameter.shape, generator=generator)
-    loaded = load_policy(out)
-    policy = ResidualPolicy(model, loaded.config, loaded.params)
-    assert policy.config.observe_noise
-    (case,) = _tiny_suite()[:1]
-    scores = FamilyValidator(policy.config, (case,)).run(model_actor(model))
-    result = run_case(case, {"residual": policy})
-    iae = [np.sum(np.abs(e.torque - e.torque_ref)[1:]) * 1e-4 for e in result.episodes["residual"]]
-    base = FamilyValidator(policy.config, (case,)).run_base()
-    assert scores.iae[case.family] != pytest.approx(base.iae[case.family], rel=1e-3)
-    assert scores.iae[case.family] == pytest.approx(np.mean(iae), rel=1e-6)
 
 
 def test_train_defaults_are_the_adopted_recipe_and_pure_rl_drops_its_shapers():
