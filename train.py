@@ -68,6 +68,7 @@ DEFAULTS: dict[str, Any] = {
     "observe_noise": False,
     "residual_penalty": 0.02,
     "overshoot_penalty": 0.0,
+    "reward_baseline": False,
     "switch_gate": False,
     "residual_highpass": 0.0,
     "overshoot_guard": None,
@@ -281,6 +282,14 @@ def parse_args(argv: list[str] | None = None) -> dict[str, Any]:
         "reading, Eq. RL9 (default " + ("on" if DEFAULTS["observe_noise"] else "off") + ")",
     )
     add(
+        "--reward-baseline",
+        action=argparse.BooleanOptionalAction,
+        help="pay the agent its reward less the base controller's alone on the same scenario, "
+        "plant and sensor noise, Eq. RL10 (a training option; doubles the base's cost; default "
+        + ("on" if DEFAULTS["reward_baseline"] else "off")
+        + ")",
+    )
+    add(
         "--residual-penalty",
         type=NON_NEGATIVE_FLOAT,
         help="weight c_a of the residual penalty -c_a a^2 in the reward "
@@ -485,6 +494,10 @@ def parse_args(argv: list[str] | None = None) -> dict[str, Any]:
     rate = float(options["learning_rate"])
     if not (math.isfinite(rate) and rate > 0):
         parser.error(f"--learning-rate must be > 0, got {options['learning_rate']}")
+    if not isinstance(options["reward_baseline"], bool):
+        parser.error(f"--reward-baseline must be true or false, got {options['reward_baseline']!r}")
+    if options["reward_baseline"] and options["base"] == "none":
+        parser.error("--reward-baseline needs a base controller; --base is 'none'")
     if options["selection"] not in ("families", "reward"):
         parser.error(f"--selection must be 'families' or 'reward', got {options['selection']!r}")
     try:

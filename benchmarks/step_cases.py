@@ -62,6 +62,30 @@ def low_pass_settled_holds(alpha: float) -> None:
     shaping.AppliedResidual.__call__ = call
 
 
+def band_settled_mean(tau: float, control_period: float) -> None:
+    """Patch :class:`agents.residual.shaping.AppliedResidual` so that Eq. (RL8)'s band holds for
+    the whole hold, on the slow part of a_applied only: past the window, a_applied =
+    a + clip(m, anchor +- C h) - m, with m the first-order low-pass (time constant ``tau``) of
+    the value as trained, restarted at the value where each hold begins; the fast part a - m
+    passes."""
+    shaped = shaping.AppliedResidual.__call__
+    alpha = control_period / tau
+
+    def call(self, action, base, obs=None):
+        value = shaped(self, action, base, obs)
+        mean = getattr(self, "_band_mean", value)
+        mean = np.where(self.held, mean + alpha * (value - mean), value)
+        self._band_mean = mean
+        change = self._change_state
+        bound = self.config.hold_change_limit_per_nm * self.moves["height"]
+        clipped = np.clip(mean, change["anchor"] - bound, change["anchor"] + bound)
+        past = self.held & (change["periods"] >= self._change_window)
+        self.value = np.where(past, value - mean + clipped, value)
+        return self.value
+
+    shaping.AppliedResidual.__call__ = call
+
+
 def quiet_levels(levels: tuple[int, ...], column: int) -> None:
     """Patch :class:`agents.residual.shaping.AppliedResidual` so that a_applied is 0 wherever
     the measured stiffness level (observation column ``column``) is one of ``levels``: the
@@ -89,6 +113,7 @@ def main() -> None:
     parser.add_argument("model", help="a model folder (config.json, model.zip)")
     parser.add_argument("--hold-window", type=float, metavar="T", help="Eq. RL8's T_c [s]")
     parser.add_argument("--settled-lowpass", type=float, metavar="ALPHA")
+    parser.add_argument("--settled-band", type=float, metavar="TAU", help="RL8 on m [s]")
     parser.add_argument("--split", action="store_true", help="also by time since the move")
     parser.add_argument(
         "--quiet-levels", type=int, nargs="+", metavar="L", help="a_applied = 0 at these levels"
@@ -102,6 +127,10 @@ def main() -> None:
         if not 0 < args.settled_lowpass <= 1:
             parser.error(f"--settled-lowpass must be in (0, 1], got {args.settled_lowpass}")
         low_pass_settled_holds(args.settled_lowpass)
+    if args.settled_band is not None:
+        if not args.settled_band >= CONTROL_PERIOD:
+            parser.error(f"--settled-band must be >= {CONTROL_PERIOD} s, got {args.settled_band}")
+        band_settled_mean(args.settled_band, CONTROL_PERIOD)
     if args.quiet_levels is not None:
         top = DVSAParams().num_levels - 1
         if not all(0 <= level <= top for level in args.quiet_levels):

@@ -356,11 +356,14 @@ def test_the_shipped_residual_is_a_run_of_train_pys_defaults():
     """The README says ``models/residual`` is ``python train.py``'s recipe: every option of its
     run but the seed and the paths is train.py's default now (a default that changes without a
     newly shipped model, or a model shipped from another recipe, fails here). An option added
-    after the run is read at the value such runs had (``FIELDS_ADDED_LATER``)."""
+    after the run is read at the value such runs had (``FIELDS_ADDED_LATER`` for the task,
+    ``OPTIONS_BEFORE_THEY_EXISTED`` for training options)."""
     from agents.residual.config import FIELDS_ADDED_LATER
+    from agents.residual.run import OPTIONS_BEFORE_THEY_EXISTED
 
     run = json.loads((SHIPPED / "config.json").read_text())["options"]
-    run = {**{k: v for k, v in FIELDS_ADDED_LATER.items() if k not in run}, **run}
+    earlier = {**FIELDS_ADDED_LATER, **OPTIONS_BEFORE_THEY_EXISTED}
+    run = {**{k: v for k, v in earlier.items() if k not in run}, **run}
     defaults = train.parse_args([])
     per_run = {"seed", "logdir", "out", "validation_reference"}
     per_run |= {"resume", "override_config", "given"}

@@ -16,6 +16,7 @@ from gymnasium.utils import seeding
 from numba import njit
 
 from agents.classical import make_controller
+from agents.residual.baseline import BaseShadow
 from agents.residual.config import ResidualConfig
 from agents.residual.features import NoiseEstimate, features
 from agents.residual.moves import fresh_moves, overshoot_cost, reset_rows
@@ -110,6 +111,9 @@ class ResidualEngine:
             model-mismatch case of the validator); the base controller and the agent's
             features keep the task's parameters, the model the controller knows
             (:attr:`params`), as the evaluator's mismatch cases do.
+        reward_baseline: pay the agent its reward less the base controller's alone on the same
+            scenario, plant and noise (Eq. RL10, :class:`agents.residual.baseline.BaseShadow`):
+            a training option; needs a base.
     """
 
     render_mode: str | None = None
@@ -122,7 +126,12 @@ class ResidualEngine:
         seeds: Sequence[int] | None = None,
         fixed_seeds: bool = False,
         plant: DVSAParams | None = None,
+        reward_baseline: bool = False,
     ) -> None:
+        if not isinstance(reward_baseline, bool):
+            raise ValueError(f"reward_baseline must be True or False, got {reward_baseline!r}")
+        if reward_baseline and config.base == "none":
+            raise ValueError("reward_baseline needs a base controller; base is 'none'")
         self.config = config
         self.num_envs = num_envs
         task_config = config.task_config()
@@ -151,6 +160,12 @@ class ResidualEngine:
             else None
         )
         """Eq. (RL9) on the readings, with ``observe_noise`` (else None)."""
+        self.shadow = (
+            BaseShadow(task_config, config.base, self.params, config.control_period, num_envs)
+            if reward_baseline
+            else None
+        )
+        """The base-alone copy of every row whose reward Eq. (RL10) subtracts (else None)."""
         self._episode_stats = self._zero_stats(num_envs)
         self._level_stiffness = np.asarray(self.params.level_stiffness, dtype=np.float64)
         self._truth = np.empty((len(TRUTH_KEYS), num_envs))
@@ -184,6 +199,8 @@ class ResidualEngine:
         if self._seeds is not None and (self._fixed_seeds or not hasattr(self, "_was_reset")):
             self.seed(self._seeds)
         self._was_reset = True
+        if self.shadow is not None:
+            self.shadow.copy_generators(self._rngs)
         self.task.reset(self._rngs)
         if self.base is not None:
             self.base.reset(self.num_envs)
@@ -192,6 +209,8 @@ class ResidualEngine:
         self._episode_stats = self._zero_stats(self.num_envs)
         self._moves = fresh_moves(self.num_envs)
         self.obs = self.task.observation(self._rngs)
+        if self.shadow is not None:
+            self.shadow.reset()
         if self.noise is not None:
             self.noise.reset_rows()
             self.noise.update(self.obs)
@@ -262,6 +281,8 @@ class ResidualEngine:
             )
             if self.recorder is not None:
                 self.recorder(truth, sim.level)
+            if self.shadow is not None:
+                reward = reward - self.shadow.step()  # Eq. (RL10)
             if cfg.overshoot_penalty > 0.0:
                 moves = self._moves
                 overshoot_cost(
@@ -312,6 +333,8 @@ class ResidualEngine:
         if self._seeds is not None and self._fixed_seeds:
             for i in np.flatnonzero(mask):
                 self._rngs[i] = seeding.np_random(int(self._seeds[i]))[0]
+        if self.shadow is not None:
+            self.shadow.copy_generators(self._rngs, mask)
         self.task.reset(self._rngs, mask)
         if self.base is not None:
             self.base.reset_rows(mask)
@@ -322,6 +345,8 @@ class ResidualEngine:
         reset_rows(self._moves, fresh_moves, mask)
         fresh = self.task.observation(self._rngs)
         self.obs = np.where(mask[:, None], fresh, self.obs)
+        if self.shadow is not None:
+            self.shadow.reset_rows(mask)
         if self.noise is not None:
             self.noise.reset_rows(mask)
             self.noise.update(self.obs, mask)

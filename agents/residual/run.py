@@ -129,6 +129,7 @@ OPTIONS_BEFORE_THEY_EXISTED = {
     "validation_suite": "validation",
     "selection_mean_target": 1.0,
     "selection_overshoot_margin": None,
+    "reward_baseline": False,
 }
 """The value an option had, in effect, in run folders written before it was an option: such a
 folder is read, and resumed, as what it was (its kept model's S was computed on ``validation``)."""
@@ -322,7 +323,14 @@ def run(options: dict[str, Any], command: str) -> int:
         print(f"error: {error}", file=sys.stderr)
         return 2
     config = residual_config(options)
-    env = VecMonitor(training_vec_env(config, options["n_envs"], seed=options["seed"]))
+    env = VecMonitor(
+        training_vec_env(
+            config,
+            options["n_envs"],
+            seed=options["seed"],
+            reward_baseline=bool(options.get("reward_baseline", False)),
+        )
+    )
     eval_env = VecMonitor(
         ResidualVecEnv(
             config, options["validation_episodes"], seed=VALIDATION_SEED, fixed_seeds=True

@@ -37,9 +37,12 @@ class ResidualVecEnv(VecEnv):
         num_envs: int,
         seed: int | None = None,
         fixed_seeds: bool = False,
+        reward_baseline: bool = False,
     ) -> None:
         seeds = None if seed is None else [seed + i for i in range(num_envs)]
-        self.engine = ResidualEngine(config, num_envs, seeds, fixed_seeds)
+        self.engine = ResidualEngine(
+            config, num_envs, seeds, fixed_seeds, reward_baseline=reward_baseline
+        )
         super().__init__(num_envs, observation_space(config), action_space())
         self._actions: np.ndarray | None = None
 
@@ -150,20 +153,27 @@ MIXED_NONIDEALITIES = {"envelope": ENVELOPE_SENSOR_PRESETS}
 """A training non-ideality name -> the presets its envs are split over, in equal blocks."""
 
 
-def training_vec_env(config: ResidualConfig, num_envs: int, seed: int | None = None) -> VecEnv:
+def training_vec_env(
+    config: ResidualConfig,
+    num_envs: int,
+    seed: int | None = None,
+    reward_baseline: bool = False,
+) -> VecEnv:
     """The training envs of ``config``: one :class:`ResidualVecEnv`, or for a mixed
     non-ideality name (:data:`MIXED_NONIDEALITIES`, ``envelope``) a :class:`MixedVecEnv`
     whose blocks are its sensor presets, as equal in size as ``num_envs`` allows (a block
-    of 0 rows is left out). Row i is seeded with ``seed + i`` either way."""
+    of 0 rows is left out). Row i is seeded with ``seed + i`` either way. With
+    ``reward_baseline`` the rewards are Eq. (RL10)'s (:class:`ResidualEngine`)."""
     presets = MIXED_NONIDEALITIES.get(config.nonidealities)
     if presets is None:
-        return ResidualVecEnv(config, num_envs, seed=seed)
+        return ResidualVecEnv(config, num_envs, seed=seed, reward_baseline=reward_baseline)
     sizes = [len(part) for part in np.array_split(np.arange(num_envs), len(presets))]
     blocks, start = [], 0
     for preset, size in zip(presets, sizes, strict=True):
         if size == 0:
             continue
         task = dataclasses.replace(config, nonidealities=preset)
-        blocks.append(ResidualVecEnv(task, size, seed=None if seed is None else seed + start))
+        row_seed = None if seed is None else seed + start
+        blocks.append(ResidualVecEnv(task, size, seed=row_seed, reward_baseline=reward_baseline))
         start += size
     return MixedVecEnv(blocks)
