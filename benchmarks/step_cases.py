@@ -7,6 +7,7 @@
     python benchmarks/step_cases.py models/residual --settled-lowpass 0.05
     python benchmarks/step_cases.py models/residual --split   # also by time since the move
     python benchmarks/step_cases.py models/residual --quiet-levels 0 1 2  # residual at level 3 only
+    python benchmarks/step_cases.py models/residual --settled-band 0.005
 
 Prints the ratio of mean IAEs (rectangle rule, as the training engine's) for every case of the
 step-like families, then per family over all of the suite's families. The variants change the
@@ -19,6 +20,9 @@ the case's episodes in the windows of time since the last move of ``benchmarks/s
 - ``--hold-window T``: Eq. (RL8)'s window T_c [s] instead of ``HOLD_CHANGE_WINDOW``;
 - ``--settled-lowpass alpha``: in holds past the RL8 window, a_applied is low-passed,
   a_k = a_{k-1} + alpha (a_shaped - a_{k-1}).
+- ``--settled-band tau``: past the RL8 window, the band of Eq. (RL8) holds on the slow part of
+  a_applied only: a_applied = a + clip(m, anchor +- C h) - m, m its low-pass with time
+  constant tau [s], restarted where each hold begins.
 - ``--quiet-levels L ...``: a_applied is 0 while the measured level is one of these (what the
   residual at those levels is worth, family by family).
 """
