@@ -87,6 +87,7 @@ DEFAULTS: dict[str, Any] = {
     "gamma": 0.99,
     "learning_rate": 1e-3,
     "log_std_init": -2.0,
+    "log_std_final": None,
     "lr_schedule": "constant",
     "selection": "families",
     "selection_mean_target": 0.8,
@@ -405,6 +406,12 @@ def parse_args(argv: list[str] | None = None) -> dict[str, Any]:
         help=f"PPO: initial log std of the Gaussian policy (default {DEFAULTS['log_std_init']})",
     )
     add(
+        "--log-std-final",
+        type=_or_off(float),
+        help="PPO: do not learn the log std; move it linearly from --log-std-init to this "
+        "over --timesteps, Eq. RL11 ('off': learned, the default)",
+    )
+    add(
         "--selection",
         choices=["families", "reward"],
         help="which validated model to keep: 'families', the lowest worst per-family IAE "
@@ -498,6 +505,13 @@ def parse_args(argv: list[str] | None = None) -> dict[str, Any]:
         parser.error(f"--reward-baseline must be true or false, got {options['reward_baseline']!r}")
     if options["reward_baseline"] and options["base"] == "none":
         parser.error("--reward-baseline needs a base controller; --base is 'none'")
+    final = options["log_std_final"]
+    if final is not None:
+        number = isinstance(final, int | float) and not isinstance(final, bool)
+        if not (number and math.isfinite(final)):
+            parser.error(f"--log-std-final must be a finite number or 'off', got {final!r}")
+        if options["algo"] != "ppo":
+            parser.error("--log-std-final is for PPO (SAC learns its entropy); --algo is sac")
     if options["selection"] not in ("families", "reward"):
         parser.error(f"--selection must be 'families' or 'reward', got {options['selection']!r}")
     try:

@@ -130,6 +130,7 @@ OPTIONS_BEFORE_THEY_EXISTED = {
     "selection_mean_target": 1.0,
     "selection_overshoot_margin": None,
     "reward_baseline": False,
+    "log_std_final": None,
 }
 """The value an option had, in effect, in run folders written before it was an option: such a
 folder is read, and resumed, as what it was (its kept model's S was computed on ``validation``)."""
@@ -306,6 +307,7 @@ def run(options: dict[str, Any], command: str) -> int:
         CriticWarmup,
         FamilySelection,
         SaveBestAtomic,
+        StdSchedule,
     )
     from agents.residual.validation import FamilyValidator, classical_scores
     from agents.residual.vec_env import training_vec_env
@@ -467,9 +469,14 @@ def run(options: dict[str, Any], command: str) -> int:
     )
     if selection is None and kept and kept["role"] == "best-reward":
         eval_callback.best_mean_reward = float(kept["selected"]["mean_reward"])
+    schedule = []
+    if options.get("log_std_final") is not None:  # Eq. (RL11)
+        final = float(options["log_std_final"])
+        schedule = [StdSchedule(options["log_std_init"], final, options["timesteps"])]
     callbacks = CallbackList(
         [
             CriticWarmup(options["critic_warmup"]),
+            *schedule,
             eval_callback,
             AtomicCheckpoint(
                 out / "checkpoint.zip", per_env(options["checkpoint_freq"]), folder.save

@@ -72,6 +72,35 @@ class AtomicCheckpoint(BaseCallback):
         return True
 
 
+class StdSchedule(BaseCallback):
+    """Eq. (RL11): PPO's exploration noise on a fixed schedule instead of learned, log sigma
+    moving linearly from ``start`` to ``final`` over ``total`` decisions (held at ``final``
+    after), set at every rollout; after :class:`CriticWarmup` in a callback list, so that the
+    warm-up's unfreezing of the actor leaves log sigma frozen."""
+
+    def __init__(self, start: float, final: float, total: int) -> None:
+        super().__init__()
+        self.start, self.final, self.total = float(start), float(final), int(total)
+
+    def value(self, decisions: int) -> float:
+        progress = min(decisions / self.total, 1.0)
+        return self.start + (self.final - self.start) * progress
+
+    def _set(self) -> None:
+        log_std = self.model.policy.log_std
+        log_std.requires_grad_(False)
+        log_std.data.fill_(self.value(self.model.num_timesteps))
+
+    def _on_training_start(self) -> None:
+        self._set()
+
+    def _on_rollout_start(self) -> None:
+        self._set()
+
+    def _on_step(self) -> bool:
+        return True
+
+
 class CriticWarmup(BaseCallback):
     """Freeze the actor for the first ``steps`` decisions so the critic learns the base
     controller's value first; the policy starts as the base controller (zero output layer)."""
