@@ -1,5 +1,6 @@
-"""Eq. (RL10), the reward baseline: the agent is paid its reward less the base controller's alone
-on the same scenario, plant and sensor noise (docs/residual.md)."""
+"""Two training options that change what PPO learns from (docs/residual.md): Eq. (RL10), the
+reward baseline (the agent is paid its reward less the base controller's alone on the same
+scenario, plant and sensor noise), and Eq. (RL11), the exploration noise on a fixed schedule."""
 
 import numpy as np
 import pytest
@@ -69,3 +70,24 @@ def test_the_baseline_needs_a_base_and_a_bool():
         ResidualEngine(ResidualConfig(base="arc"), 1, reward_baseline=1)
     with pytest.raises(SystemExit):
         train.parse_args(["--base", "none", "--reward-baseline"])
+
+
+def test_the_std_schedule_sets_log_std_at_every_rollout_and_does_not_learn_it(tmp_path):
+    """Eq. (RL11): with --log-std-final, PPO's log std is the linear schedule's value at the
+    last rollout's start, untouched by the updates, and the option needs PPO."""
+    from stable_baselines3 import PPO
+
+    from agents.residual.training import StdSchedule
+    from tests.test_residual import TINY
+
+    schedule = StdSchedule(-2.0, -3.0, 256)
+    assert [schedule.value(k) for k in (0, 128, 256, 512)] == [-2.0, -2.5, -3.0, -3.0]
+    out = tmp_path / "model"
+    flags = ["--base", "arc", "--log-std-final", "-3.0", "--out", str(out)]
+    assert train.main([*TINY, *flags, "--logdir", str(tmp_path / "runs")]) == 0
+    final = PPO.load(out / "final.zip", device="cpu")
+    assert final.policy.log_std.item() == pytest.approx(-2.5, abs=1e-6)  # set at 128 decisions
+    with pytest.raises(SystemExit):
+        train.parse_args(["--algo", "sac", "--log-std-final", "-3"])
+    with pytest.raises(SystemExit):
+        train.parse_args(["--log-std-final", "nan"])
