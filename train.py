@@ -66,6 +66,7 @@ DEFAULTS: dict[str, Any] = {
     "hold_change_limit_per_nm": 2e-3,
     "observe_applied": True,
     "observe_noise": False,
+    "observe_estimates": False,
     "residual_penalty": 0.02,
     "overshoot_penalty": 0.0,
     "reward_baseline": False,
@@ -281,6 +282,12 @@ def parse_args(argv: list[str] | None = None) -> dict[str, Any]:
         action=argparse.BooleanOptionalAction,
         help="end the agent's observation with the sensor noise measured on the deflection "
         "reading, Eq. RL9 (default " + ("on" if DEFAULTS["observe_noise"] else "off") + ")",
+    )
+    add(
+        "--observe-estimates",
+        action=argparse.BooleanOptionalAction,
+        help="end the agent's observation with arc's adapted parameter estimates, Eq. RL12 "
+        "(needs --base arc; default " + ("on" if DEFAULTS["observe_estimates"] else "off") + ")",
     )
     add(
         "--reward-baseline",

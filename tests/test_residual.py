@@ -997,8 +997,9 @@ def test_observe_applied_shows_the_agent_the_residual_the_shapers_let_through():
             lambda c: c.observe_applied and c.hold_rate_limit_per_nm == 1e-3,
         ),
         (["--observe-noise"], lambda c: c.observe_noise),
+        (["--observe-estimates"], lambda c: c.observe_estimates),
     ],
-    ids=["rate-limited-observe-applied", "observe-noise"],
+    ids=["rate-limited-observe-applied", "observe-noise", "observe-estimates"],
 )
 def test_a_model_with_policy_state_scores_the_same_in_validation_and_evaluate(
     tmp_path, flags, trained_as
@@ -1088,6 +1089,33 @@ def test_observe_noise_ends_the_observation_with_the_noise_estimate():
     assert np.all((seen["envelope-noisy"] > 2.2) & (seen["envelope-noisy"] < 4.0))
     with pytest.raises(ValueError, match="observe_noise"):
         ResidualConfig(observe_noise=1)
+
+
+def test_observe_estimates_ends_the_observation_with_arcs_adapted_parameters():
+    """With ``observe_estimates`` the last six entries of Eq. (RL2) are Eq. (RL12): near 0 at an
+    episode's start (arc starts at its initial estimates and has adapted once), then what it
+    has adapted, in units
+    of its projection range; it is in the signature, and it needs the ``arc`` base."""
+    from agents.residual.features import ESTIMATE_FEATURES, base_estimates, feature_names
+
+    config = ResidualConfig(base="arc", nonidealities="training", observe_estimates=True)
+    assert feature_names(config)[-6:] == ESTIMATE_FEATURES
+    assert config.env_signature()["observe_estimates"] is True
+    assert "observe_estimates" not in ResidualConfig(base="arc").env_signature()
+    engine = ResidualEngine(config, 3, seeds=[1, 2, 3])
+    assert np.all(np.abs(engine.reset()[:, -6:]) < 1e-4)
+    for _ in range(2000):
+        obs, *_ = engine.step(np.zeros(3))
+    expected = (engine.base.estimates - engine.base.initial) / np.where(
+        engine.base.range > 0, engine.base.range, 1.0
+    )
+    np.testing.assert_allclose(obs[:, -6:], expected.astype(np.float32), rtol=1e-6)
+    np.testing.assert_array_equal(base_estimates(engine.base), expected)
+    assert np.any(np.abs(obs[:, -6:]) > 1e-3)  # arc has adapted something
+    with pytest.raises(ValueError, match="observe_estimates needs base 'arc'"):
+        ResidualConfig(base="drc-i", observe_estimates=True)
+    with pytest.raises(ValueError, match="observe_estimates must be True or False"):
+        ResidualConfig(base="arc", observe_estimates="yes")
 
 
 def test_train_defaults_are_the_adopted_recipe_and_pure_rl_drops_its_shapers():

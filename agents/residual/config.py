@@ -30,6 +30,9 @@ def yardstick_base(base: str) -> str:
     or :data:`YARDSTICK_FOR_PURE_RL` for pure RL."""
     return YARDSTICK_FOR_PURE_RL if base == "none" else base
 
+ESTIMATING_BASE = "arc"
+"""The base controller whose adapted estimates ``observe_estimates`` shows (Eq. RL12)."""
+
 HOLD_CHANGE_WINDOW = 0.05
 """T_c [s] of Eq. (RL8): how long after a move ends a_applied's change is bounded (the 10-50 ms
 after a move where the rate-limited residual slews and costs steps 1.5x `arc`'s error;
@@ -51,6 +54,7 @@ FIELDS_ADDED_LATER: dict[str, Any] = {
     "hold_change_limit_per_nm": None,
     "observe_applied": False,
     "observe_noise": False,
+    "observe_estimates": False,
 }
 """Fields of :class:`ResidualConfig` added after model files were written, with the value that
 such files had in effect: a task record leaves a field out at that value
@@ -65,6 +69,7 @@ OPTIONAL_SIGNATURE_FIELDS = (
     "overshoot_guard",
     "observe_applied",
     "observe_noise",
+    "observe_estimates",
 )
 """Fields added later that change what an action does or what an observation entry means: in
 the signature when not at their earlier value."""
@@ -113,6 +118,9 @@ class ResidualConfig:
         observe_noise: the observation ends with the noise estimate of Eq. (RL9), the sensor
             noise measured on the deflection reading (the policy cannot see a noise level in
             one reading); off by default.
+        observe_estimates: the observation ends with ``arc``'s adapted parameter estimates,
+            Eq. (RL12), each as (estimate - initial) / projection range (the plant as the base
+            has identified it so far); needs base ``arc``; off by default.
         level_scales: s of Eq. (RL1) per stiffness level (one value per level, each in (0, 1]),
             chosen by the measured level; () = ``residual_scale`` at every level, the default.
         residual_penalty: c_a of Eq. (RL3), the weight of -c_a a^2 in the agent's reward.
@@ -144,6 +152,7 @@ class ResidualConfig:
     hold_change_limit_per_nm: float | None = None
     observe_applied: bool = False
     observe_noise: bool = False
+    observe_estimates: bool = False
     residual_penalty: float = 0.0
     overshoot_penalty: float = 0.0
     switch_gate: bool = False
@@ -165,6 +174,15 @@ class ResidualConfig:
             raise ValueError(f"observe_applied must be True or False, got {self.observe_applied!r}")
         if not isinstance(self.observe_noise, bool):
             raise ValueError(f"observe_noise must be True or False, got {self.observe_noise!r}")
+        if not isinstance(self.observe_estimates, bool):
+            raise ValueError(
+                f"observe_estimates must be True or False, got {self.observe_estimates!r}"
+            )
+        if self.observe_estimates and self.base != ESTIMATING_BASE:
+            raise ValueError(
+                f"observe_estimates needs base {ESTIMATING_BASE!r} (the controller that adapts "
+                f"a parameter estimate), got base {self.base!r}"
+            )
         if not isinstance(self.preview, bool):
             raise ValueError(f"preview must be True or False, got {self.preview!r}")
         if not (math.isfinite(self.residual_penalty) and self.residual_penalty >= 0.0):

@@ -18,7 +18,7 @@ from numba import njit
 from agents.classical import make_controller
 from agents.residual.baseline import BaseShadow
 from agents.residual.config import ResidualConfig
-from agents.residual.features import NoiseEstimate, features
+from agents.residual.features import NoiseEstimate, base_estimates, features
 from agents.residual.moves import fresh_moves, overshoot_cost, reset_rows
 from agents.residual.shaping import AppliedResidual
 from dvsa_gym.generators import RowGenerators
@@ -237,6 +237,7 @@ class ResidualEngine:
             self._level_stiffness,
             self.config.preview,
             None if self.noise is None else self.noise.value,
+            base_estimates(self.base) if self.config.observe_estimates else None,
         )
 
     def step(

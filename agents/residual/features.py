@@ -10,6 +10,7 @@ from typing import TYPE_CHECKING, Any
 import numpy as np
 from numba import njit
 
+from agents.classical.arc import ESTIMATES
 from agents.classical.controller import SWITCH, UNLOAD
 from dvsa_gym.observation import ObservationLayout
 from dvsa_gym.params import DVSAParams
@@ -67,6 +68,22 @@ NOISE_GAIN = sum(c * c for c in NOISE_TAPS)
 """sum(c^2) = 20: the variance the third difference gives white noise of unit variance."""
 
 
+ESTIMATE_FEATURES = tuple(
+    f"arc estimate {name}: (estimate - initial) / range, Eq. (RL12)"
+    for name in ESTIMATES
+)
+"""The last entries, present only with ``observe_estimates``: ``arc``'s adapted vartheta^
+(:data:`agents.classical.arc.ESTIMATES`, in that order) relative to its start, per unit of its
+projection range."""
+
+
+def base_estimates(base: Any) -> np.ndarray:
+    """Eq. (RL12): (vartheta^ - vartheta^(0)) / (vartheta_max - vartheta_min) of an ``arc``
+    base, (N, 6); a zero range (an entry that is not adapted) gives 0."""
+    span = np.where(base.range > 0.0, base.range, 1.0)
+    return (base.estimates - base.initial) / span
+
+
 PREVIEW_OFF = " (off: 0)"
 """Appended to the names of the preview entries when ``preview`` is off."""
 
@@ -82,7 +99,9 @@ def feature_names(config: ResidualConfig) -> tuple[str, ...]:
         names = tuple(APPLIED_FEATURE if name == PREVIOUS_ACTION else name for name in names)
     if config.residual_highpass > 0:
         names = (*names, LOWPASS_FEATURE)
-    return (*names, NOISE_FEATURE) if config.observe_noise else names
+    if config.observe_noise:
+        names = (*names, NOISE_FEATURE)
+    return (*names, *ESTIMATE_FEATURES) if config.observe_estimates else names
 
 
 class NoiseEstimate:
@@ -167,19 +186,23 @@ def features(
     level_stiffness: np.ndarray | None = None,
     preview: bool = True,
     noise: np.ndarray | None = None,
+    estimates: np.ndarray | None = None,
 ) -> np.ndarray:
     """Eq. (RL2): the agent's scaled observation (N, 25) from the env observation (N, 13) and
     the base controller's own state (its prefiltered torque target and supervisor phase); with
     ``lowpass`` (the high-pass on), m of Eq. (RL4) is a 26th entry; with ``noise`` (the
     :attr:`NoiseEstimate.value` of ``observe_noise``) the noise estimate of Eq. (RL9) is the
-    last; with ``preview`` False the preview entries 1-4 are 0 (``ResidualConfig.preview``).
+    next; with ``estimates`` (N, 6) (:func:`base_estimates`, ``observe_estimates``) the six
+    entries of Eq. (RL12) are the last, clipped as the others are; with ``preview`` False the
+    preview entries 1-4 are 0 (``ResidualConfig.preview``).
     ``level_stiffness``, if given, is ``np.asarray(params.level_stiffness)`` computed once by
     the caller (it is rebuilt from ``params`` on every call otherwise). One compiled pass,
     :func:`fill_features`."""
     obs = np.asarray(obs, dtype=np.float64)
     n = obs.shape[0]
     extra = (lowpass is not None) + (noise is not None)
-    out = np.zeros((n, len(FEATURE_NAMES) + extra), dtype=np.float32)
+    more = 0 if estimates is None else len(ESTIMATE_FEATURES)
+    out = np.zeros((n, len(FEATURE_NAMES) + extra + more), dtype=np.float32)
     if level_stiffness is None:
         level_stiffness = np.asarray(params.level_stiffness, dtype=np.float64)
     has_base = base is not None
@@ -198,6 +221,8 @@ def features(
         bool(preview),
         _NO_FLOATS if noise is None else np.asarray(noise, dtype=np.float64).reshape(n),
     )
+    if estimates is not None:
+        out[:, -more:] = np.clip(estimates, -10.0, 10.0)
     return out
 
 

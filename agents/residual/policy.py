@@ -12,7 +12,7 @@ import numpy as np
 
 from agents.classical import make_controller
 from agents.residual.config import MODEL_FILE, ResidualConfig, load_config
-from agents.residual.features import NoiseEstimate, features
+from agents.residual.features import NoiseEstimate, base_estimates, features
 from agents.residual.shaping import AppliedResidual
 from dvsa_gym.observation import ObservationLayout
 from dvsa_gym.params import DVSAParams
@@ -99,6 +99,7 @@ class ResidualPolicy:
                 self._applied.observed_lowpass,
                 preview=self.config.preview,
                 noise=None if self._noise is None else self._noise.value,
+                estimates=base_estimates(self.base) if self.config.observe_estimates else None,
             )
             act = self._actors[bool(deterministic)](agent_obs)
             self._action = np.where(decide, act, self._action)
