@@ -1112,6 +1112,11 @@ def test_observe_estimates_ends_the_observation_with_arcs_adapted_parameters():
     np.testing.assert_allclose(obs[:, -6:], expected.astype(np.float32), rtol=1e-6)
     np.testing.assert_array_equal(base_estimates(engine.base), expected)
     assert np.any(np.abs(obs[:, -6:]) > 1e-3)  # arc has adapted something
+    from agents.evaluation.suites import suite
+    from agents.residual.validation import FamilyValidator
+
+    validator = FamilyValidator(config, suite("validation-envelope")[:1])
+    assert validator.run_controller("pid").iae  # the classical references run without it
     with pytest.raises(ValueError, match="observe_estimates needs base 'arc'"):
         ResidualConfig(base="drc-i", observe_estimates=True)
     with pytest.raises(ValueError, match="observe_estimates must be True or False"):

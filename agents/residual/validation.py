@@ -235,7 +235,8 @@ class FamilyValidator:
         """The classical controller ``name`` alone on the suite (a zero residual over it)."""
         if name == self.config.base:
             return self.run(zero_actor)
-        other = dataclasses.replace(self.config, base=name)
+        # a zero residual reads no observation entry, so Eq. (RL12)'s (arc's own) is dropped
+        other = dataclasses.replace(self.config, base=name, observe_estimates=False)
         return FamilyValidator(other, self.cases, self.overshoot).run(zero_actor)
 
     def run_base(self) -> FamilyScores:
