@@ -138,6 +138,11 @@ POSITIVE_FLOAT = _number(float, 0.0, strict=True)
 NON_NEGATIVE_FLOAT = _number(float, 0.0)
 
 
+def _on_off(key: str) -> str:
+    """A boolean option's default as its help says it: "on" or "off"."""
+    return "on" if DEFAULTS[key] else "off"
+
+
 def _or_off(parse):
     """An argparse type: ``parse``, or :data:`OFF` (the option's value becomes None)."""
 
@@ -274,27 +279,27 @@ def parse_args(argv: list[str] | None = None) -> dict[str, Any]:
         action=argparse.BooleanOptionalAction,
         help="show the agent the residual applied in the last period (after the shapers) "
         "instead of its last action, entry 17 of Eq. RL2 (default "
-        + ("on" if DEFAULTS["observe_applied"] else "off")
+        + _on_off("observe_applied")
         + "; off with --base none)",
     )
     add(
         "--observe-noise",
         action=argparse.BooleanOptionalAction,
         help="end the agent's observation with the sensor noise measured on the deflection "
-        "reading, Eq. RL9 (default " + ("on" if DEFAULTS["observe_noise"] else "off") + ")",
+        "reading, Eq. RL9 (default " + _on_off("observe_noise") + ")",
     )
     add(
         "--observe-estimates",
         action=argparse.BooleanOptionalAction,
         help="end the agent's observation with arc's adapted parameter estimates, Eq. RL12 "
-        "(needs --base arc; default " + ("on" if DEFAULTS["observe_estimates"] else "off") + ")",
+        "(needs --base arc; default " + _on_off("observe_estimates") + ")",
     )
     add(
         "--reward-baseline",
         action=argparse.BooleanOptionalAction,
         help="pay the agent its reward less the base controller's alone on the same scenario, "
         "plant and sensor noise, Eq. RL10 (a training option; doubles the base's cost; default "
-        + ("on" if DEFAULTS["reward_baseline"] else "off")
+        + _on_off("reward_baseline")
         + ")",
     )
     add(
@@ -314,7 +319,7 @@ def parse_args(argv: list[str] | None = None) -> dict[str, Any]:
         "--switch-gate",
         action=argparse.BooleanOptionalAction,
         help="freeze the residual while the base supervisor switches the stiffness, Eq. (RL1) "
-        f"(default {'on' if DEFAULTS['switch_gate'] else 'off'})",
+        f"(default {_on_off('switch_gate')})",
     )
     add(
         "--residual-highpass",
@@ -335,7 +340,7 @@ def parse_args(argv: list[str] | None = None) -> dict[str, Any]:
         "--preview",
         action=argparse.BooleanOptionalAction,
         help="show the agent the reference preview (entries 1-4 of Eq. RL2); --no-preview "
-        "sets them to 0 (default " + ("on" if DEFAULTS["preview"] else "off") + ")",
+        "sets them to 0 (default " + _on_off("preview") + ")",
     )
     add(
         "--decision-period",
