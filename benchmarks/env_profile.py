@@ -4,6 +4,8 @@ run at N = 4096 with random actions, with the rows reset per step, and of the tr
 
     python benchmarks/env_profile.py      # ~10 s; profiled, so slower than env_speed.py's rates
 
+It ends with one frontier refill of the scenario windows at N = 4096, timed alone (not profiled).
+
 The rates themselves come from ``benchmarks/env_speed.py``; this prints the top functions by own
 time, with their own and cumulative time per (vector) step.
 """
@@ -11,6 +13,7 @@ time, with their own and cumulative time per (vector) step.
 from __future__ import annotations
 
 import cProfile
+import math
 import pstats
 import sys
 from pathlib import Path
@@ -77,6 +80,40 @@ def training_envs() -> None:
     _print_top(profile, STEPS)
 
 
+def window_refill(num_envs: int = 4096, repeat: int = 10) -> None:
+    """One frontier refill of every row (FILL_CHUNK columns), timed alone, best of 5 x
+    ``repeat``: the reference (with the preview beyond) and the schedules, per refill and per
+    sample."""
+    import time
+
+    from dvsa_gym.task import FILL_CHUNK
+
+    env = gym.make_vec("DVSA-Torque-v0", num_envs=num_envs, vectorization_mode="vector_entry_point")
+    env.reset(seed=0)
+    task = env.unwrapped.task
+    batch, rows, preview, start = task.batch, task._rows, task._preview_columns, 448
+    calls = {
+        "reference": lambda: batch.reference_into(
+            rows, start + preview, task._window_start, 1e-4, task._window,
+            start + FILL_CHUNK + preview,
+        ),
+        "schedules": lambda: batch.schedules_into(
+            rows, start, task._window_start, 1e-4, task._windows[1:], start + FILL_CHUNK
+        ),
+    }  # fmt: skip
+    for name, call in calls.items():
+        best = math.inf
+        for _ in range(5):
+            t0 = time.perf_counter()
+            for _ in range(repeat):
+                call()
+            best = min(best, (time.perf_counter() - t0) / repeat)
+        per_sample = 1e9 * best / (num_envs * FILL_CHUNK)
+        print(f"window refill, N = {num_envs}, {FILL_CHUNK} columns: {name} {1e3 * best:.2f} ms "
+              f"({per_sample:.1f} ns per sample)")  # fmt: skip
+
+
 if __name__ == "__main__":
     vector_long()
     training_envs()
+    window_refill()
