@@ -4,7 +4,8 @@ run at N = 4096 with random actions, with the rows reset per step, and of the tr
 
     python benchmarks/env_profile.py      # ~10 s; profiled, so slower than env_speed.py's rates
 
-It ends with one frontier refill of the scenario windows at N = 4096, timed alone (not profiled).
+It ends with two timings, not profiled: the training envs' decisions/s plain and with
+``--reward-baseline`` (Eq. RL10), and one frontier refill of the scenario windows at N = 4096.
 
 The rates themselves come from ``benchmarks/env_speed.py``; this prints the top functions by own
 time, with their own and cumulative time per (vector) step.
@@ -80,6 +81,31 @@ def training_envs() -> None:
     _print_top(profile, STEPS)
 
 
+def training_env_rate(steps: int = 3000) -> None:
+    """Decisions/s of train.py's training envs with zero actions, plain and with Eq. (RL10)'s
+    base-alone shadow (``--reward-baseline``), best of 3 each, not profiled."""
+    import time
+
+    from agents.residual.vec_env import training_vec_env
+    from train import DEFAULTS, residual_config
+
+    config = residual_config(dict(DEFAULTS))
+    for baseline in (False, True):
+        env = training_vec_env(config, DEFAULTS["n_envs"], seed=0, reward_baseline=baseline)
+        env.reset()
+        action = np.zeros((env.num_envs, 1), dtype=np.float32)
+        for _ in range(200):
+            env.step(action)
+        best = math.inf
+        for _ in range(3):
+            t0 = time.perf_counter()
+            for _ in range(steps):
+                env.step(action)
+            best = min(best, time.perf_counter() - t0)
+        label = "with --reward-baseline" if baseline else "plain"
+        print(f"train.py's training envs, {label}: {steps * env.num_envs / best:,.0f} decisions/s")
+
+
 def window_refill(num_envs: int = 4096, repeat: int = 10) -> None:
     """One frontier refill of every row (FILL_CHUNK columns), timed alone, best of 5 x
     ``repeat``: the reference (with the preview beyond) and the schedules, per refill and per
@@ -116,4 +142,5 @@ def window_refill(num_envs: int = 4096, repeat: int = 10) -> None:
 if __name__ == "__main__":
     vector_long()
     training_envs()
+    training_env_rate()
     window_refill()

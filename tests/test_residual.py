@@ -1006,8 +1006,9 @@ def test_a_model_with_policy_state_scores_the_same_in_validation_and_evaluate(
 ):
     """The deployed policy (``evaluate.py``) rebuilds the state that the training engine keeps
     across control periods, a_applied and entry 17 (a rate-limited ``--observe-applied``
-    model) or Eq. (RL9)'s noise estimate (``--observe-noise``): a trained folder, its weights
-    perturbed so that the residual is not zero, scores the same IAE both ways."""
+    model), Eq. (RL9)'s noise estimate (``--observe-noise``) or, from the base's own state,
+    Eq. (RL12)'s estimates (``--observe-estimates``): a trained folder, its weights perturbed so
+    that the residual is not zero, scores the same IAE both ways."""
     import torch
     from stable_baselines3 import PPO
 
@@ -1094,8 +1095,8 @@ def test_observe_noise_ends_the_observation_with_the_noise_estimate():
 def test_observe_estimates_ends_the_observation_with_arcs_adapted_parameters():
     """With ``observe_estimates`` the last six entries of Eq. (RL2) are Eq. (RL12): near 0 at an
     episode's start (arc starts at its initial estimates and has adapted once), then what it
-    has adapted, in units
-    of its projection range; it is in the signature, and it needs the ``arc`` base."""
+    has adapted, in units of its projection range; it is in the signature, the validator's
+    classical references run without it, and it needs the ``arc`` base."""
     from agents.residual.features import ESTIMATE_FEATURES, base_estimates, feature_names
 
     config = ResidualConfig(base="arc", nonidealities="training", observe_estimates=True)
@@ -1116,7 +1117,8 @@ def test_observe_estimates_ends_the_observation_with_arcs_adapted_parameters():
     from agents.residual.validation import FamilyValidator
 
     validator = FamilyValidator(config, suite("validation-envelope")[:1])
-    assert validator.run_controller("pid").iae  # the classical references run without it
+    pid = validator.run_controller("pid").iae  # the classical references run without it
+    assert pid and all(np.isfinite(v) and v > 0 for v in pid.values())
     with pytest.raises(ValueError, match="observe_estimates needs base 'arc'"):
         ResidualConfig(base="drc-i", observe_estimates=True)
     with pytest.raises(ValueError, match="observe_estimates must be True or False"):
