@@ -306,6 +306,35 @@ def test_episode_start_resets_only_those_rows():
     assert abs(controller.integral[0]) < abs(controller.integral[1]) / 50
 
 
+@pytest.mark.parametrize("name", CONTROLLER_NAMES)
+def test_act_rows_advances_only_those_rows(name):
+    """``act_rows`` gives the selected rows the period ``act`` would, and leaves every other
+    row's state as it was: the next period of those rows is as if the call had not happened."""
+    rng = np.random.default_rng(3)
+    layout = ObservationLayout()
+    readings = [rng.normal(0.0, 0.3, (3, layout.size)) for _ in range(60)]
+    for obs in readings:
+        obs[:, layout.stiffness_level] = obs[:, layout.requested_level] = 1.0
+        obs[:, layout.switch_progress] = 0.0
+    plain, partial = (make_controller(name, PARAMS, DT) for _ in range(2))
+    for c in (plain, partial):
+        c.reset(3)
+        for obs in readings[:40]:
+            c.act(obs)
+    rows = np.array([False, True, False])
+    partial.reset_rows(rows)
+    partial.act_rows(readings[40], rows)
+    for obs in readings[41:]:
+        expected, _ = plain.act(obs)
+        got, _ = partial.act(obs)
+        np.testing.assert_array_equal(got[~rows], expected[~rows])
+    fresh = make_controller(name, PARAMS, DT)
+    fresh.reset(1)
+    for obs in readings[40:]:
+        alone, _ = fresh.act(obs[1:2])
+    np.testing.assert_allclose(got[1], alone[0], rtol=1e-12, atol=1e-15)
+
+
 def test_unknown_controller_name_lists_the_choices():
     with pytest.raises(ValueError, match="pid.*gs.*drc.*drc-i"):
         make_controller("lqr", PARAMS, DT)

@@ -62,6 +62,28 @@ def test_residual_decision_holds_for_substeps_and_averages_reward():
     assert np.all((-1.11 <= reward) & (reward <= 0))
 
 
+@pytest.mark.parametrize("base", ["arc", "drc-i"])
+def test_a_rows_episode_does_not_depend_on_when_the_other_rows_restart(base):
+    """Restarting some rows gives only them a fresh start: the rows that carry on get one base
+    period per control period, as if the others had not restarted (exact sensors, so that no
+    noise draw is shared; :meth:`Controller.act_rows`)."""
+    config = ResidualConfig(base=base, nonidealities="ideal", scenario="random")
+    actions = np.random.default_rng(0).uniform(-0.3, 0.3, (600, 2))
+
+    def run(restart_at: int | None) -> np.ndarray:
+        engine = ResidualEngine(config, 2, seeds=[5, 6])
+        engine.reset()
+        commands = []
+        for k, action in enumerate(actions):
+            engine.step(action)
+            if k == restart_at:
+                engine.reset_rows(np.array([False, True]))
+            commands.append(engine.base_command[0])
+        return np.array(commands)
+
+    np.testing.assert_array_equal(run(300), run(None))
+
+
 def test_nan_residual_action_is_rejected():
     engine = ResidualEngine(ResidualConfig(base="none", random_duration=0.05), 1, seeds=[0])
     engine.reset()

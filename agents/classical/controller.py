@@ -157,6 +157,28 @@ class Controller:
         self._resume[mask] = False
         self._reset_rows(mask)
 
+    def act_rows(self, obs: np.ndarray, rows: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """:meth:`act` for the rows of the boolean ``rows`` (N,) alone: one control period for
+        them, while every other row's state stays as it was (their entries of the returned
+        command and level are to be discarded). What an env needs that starts some rows over
+        after the others have had their period: acting on every row again would give those a
+        second period on the same reading (their integrators and estimates would advance
+        twice).
+
+        The rows' state is every per-row array (first dimension N) of the controller and of its
+        prefilter, as it is before the call."""
+        keep = ~np.asarray(rows, dtype=bool).reshape(self.num_envs)
+        saved = [
+            (owner, name, value.copy())
+            for owner in (self, self.prefilter)
+            for name, value in vars(owner).items()
+            if isinstance(value, np.ndarray) and value.ndim >= 1 and len(value) == self.num_envs
+        ]
+        result = self.act(obs)
+        for owner, name, before in saved:
+            getattr(owner, name)[keep] = before[keep]
+        return result
+
     def _allocate(self, num_envs: int) -> None:
         """Create the subclass's per-row state (called by :meth:`reset`)."""
 

@@ -82,10 +82,17 @@ class BaseShadow:
         self.live[mask] = True
         fresh = self.task.observation(self._rngs)
         self.obs = np.where(mask[:, None], fresh, self.obs)
-        self._plan()
+        self._plan(mask)
 
-    def _plan(self) -> None:
-        self._command, self._level = self.base.act(self.obs)
+    def _plan(self, rows: np.ndarray | None = None) -> None:
+        """The base's command for the next period: every row, or the restarted ``rows`` alone
+        (the others have had their period; ``Controller.act_rows``)."""
+        if rows is None:
+            self._command, self._level = self.base.act(self.obs)
+            return
+        command, level = self.base.act_rows(self.obs, rows)
+        self._command = np.where(rows, command, self._command)
+        self._level = np.where(rows, level, self._level)
 
     def step(self) -> np.ndarray:
         """One control period of the base alone; returns its reward (Eq. R1) per row, 0 where

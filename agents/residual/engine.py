@@ -217,13 +217,22 @@ class ResidualEngine:
         self._plan_base()
         return self.agent_observation()
 
-    def _plan_base(self) -> None:
-        """Base controller's command for the next control period (it runs once per period)."""
+    def _plan_base(self, rows: np.ndarray | None = None) -> None:
+        """Base controller's command for the next control period (it runs once per period), for
+        every row or, after a partial reset, for the restarted ``rows`` alone (the others have
+        had their period: :meth:`agents.classical.controller.Controller.act_rows`)."""
         if self.base is None:
-            self.base_command = np.zeros(self.num_envs)
-            self.base_level = np.rint(self.obs[:, self.layout.requested_level]).astype(np.intp)
+            command = np.zeros(self.num_envs)
+            level = np.rint(self.obs[:, self.layout.requested_level]).astype(np.intp)
+        elif rows is None:
+            command, level = self.base.act(self.obs)
         else:
-            self.base_command, self.base_level = self.base.act(self.obs)
+            command, level = self.base.act_rows(self.obs, rows)
+        if rows is None:
+            self.base_command, self.base_level = command, level
+        else:
+            self.base_command = np.where(rows, command, self.base_command)
+            self.base_level = np.where(rows, level, self.base_level)
 
     def agent_observation(self) -> np.ndarray:
         return features(
@@ -351,4 +360,4 @@ class ResidualEngine:
         if self.noise is not None:
             self.noise.reset_rows(mask)
             self.noise.update(self.obs, mask)
-        self._plan_base()
+        self._plan_base(mask)
