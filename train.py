@@ -67,6 +67,7 @@ DEFAULTS: dict[str, Any] = {
     "observe_applied": True,
     "observe_noise": False,
     "observe_estimates": False,
+    "observe_history": False,
     "residual_penalty": 0.02,
     "overshoot_penalty": 0.0,
     "reward_baseline": False,
@@ -293,6 +294,12 @@ def parse_args(argv: list[str] | None = None) -> dict[str, Any]:
         action=argparse.BooleanOptionalAction,
         help="end the agent's observation with arc's adapted parameter estimates, Eq. RL12 "
         "(needs --base arc; default " + _on_off("observe_estimates") + ")",
+    )
+    add(
+        "--observe-history",
+        action=argparse.BooleanOptionalAction,
+        help="end the agent's observation with the torque error and the base command of 1 to "
+        "128 control periods ago, Eq. RL13 (default " + _on_off("observe_history") + ")",
     )
     add(
         "--reward-baseline",

@@ -1020,8 +1020,9 @@ def test_observe_applied_shows_the_agent_the_residual_the_shapers_let_through():
         ),
         (["--observe-noise"], lambda c: c.observe_noise),
         (["--observe-estimates"], lambda c: c.observe_estimates),
+        (["--observe-history"], lambda c: c.observe_history),
     ],
-    ids=["rate-limited-observe-applied", "observe-noise", "observe-estimates"],
+    ids=["rate-limited-observe-applied", "observe-noise", "observe-estimates", "observe-history"],
 )
 def test_a_model_with_policy_state_scores_the_same_in_validation_and_evaluate(
     tmp_path, flags, trained_as
@@ -1145,6 +1146,47 @@ def test_observe_estimates_ends_the_observation_with_arcs_adapted_parameters():
         ResidualConfig(base="drc-i", observe_estimates=True)
     with pytest.raises(ValueError, match="observe_estimates must be True or False"):
         ResidualConfig(base="arc", observe_estimates="yes")
+
+
+@pytest.mark.parametrize("base", ["arc", "none"])
+def test_observe_history_ends_the_observation_with_the_readings_of_1_to_128_periods_ago(base):
+    """With ``observe_history`` the last 16 entries of Eq. (RL2) are Eq. (RL13): the torque
+    error and u_base / tau_max as they were 1, 2, 4, ..., 128 control periods ago (clipped to
+    [-10, 10] as every entry), the first values where the episode is younger than that; a
+    restarted row starts its memory over; it is in the signature."""
+    from agents.residual.features import HISTORY_FEATURES, HISTORY_LAGS, feature_names
+
+    config = ResidualConfig(base=base, nonidealities="realistic", observe_history=True)
+    assert feature_names(config)[-16:] == HISTORY_FEATURES
+    assert config.env_signature()["observe_history"] is True
+    assert "observe_history" not in ResidualConfig(base=base).env_signature()
+    engine = ResidualEngine(config, 2, seeds=[1, 2])
+    layout, tau_max = engine.layout, engine.params.motor_torque_limit
+    errors, commands = [], []
+
+    def remember() -> None:
+        errors.append(engine.obs[:, layout.torque_ref] - engine.obs[:, layout.torque])
+        commands.append(engine.base_command / tau_max)
+
+    obs = engine.reset()
+    remember()
+    np.testing.assert_allclose(obs[:, -16:-8], np.repeat(errors[0][:, None], 8, 1), atol=1e-6)
+    actions = np.random.default_rng(0).uniform(-0.5, 0.5, (300, 2))
+    for action in actions:
+        obs, *_ = engine.step(action)
+        remember()
+    for j, lag in enumerate(HISTORY_LAGS):
+        then = max(len(errors) - 1 - lag, 0)
+        np.testing.assert_allclose(obs[:, -16 + j], np.clip(errors[then], -10, 10), atol=1e-6)
+        np.testing.assert_allclose(obs[:, -8 + j], commands[then], atol=1e-6)
+    assert np.ptp(obs[:, -16:-8]) > 1e-3  # the readings differ over 12.8 ms
+    engine.reset_rows(np.array([True, False]))
+    fresh = engine.agent_observation()
+    now = engine.obs[0, layout.torque_ref] - engine.obs[0, layout.torque]
+    np.testing.assert_allclose(fresh[0, -16:-8], now, atol=1e-6)
+    np.testing.assert_array_equal(fresh[1, -16:], obs[1, -16:])  # row 1 carries on
+    with pytest.raises(ValueError, match="observe_history must be True or False"):
+        ResidualConfig(observe_history=1)
 
 
 def test_train_defaults_are_the_adopted_recipe_and_pure_rl_drops_its_shapers():

@@ -55,6 +55,7 @@ FIELDS_ADDED_LATER: dict[str, Any] = {
     "observe_applied": False,
     "observe_noise": False,
     "observe_estimates": False,
+    "observe_history": False,
 }
 """Fields of :class:`ResidualConfig` added after model files were written, with the value that
 such files had in effect: a task record leaves a field out at that value
@@ -70,6 +71,7 @@ OPTIONAL_SIGNATURE_FIELDS = (
     "observe_applied",
     "observe_noise",
     "observe_estimates",
+    "observe_history",
 )
 """Fields added later that change what an action does or what an observation entry means: in
 the signature when not at their earlier value."""
@@ -121,6 +123,9 @@ class ResidualConfig:
         observe_estimates: the observation ends with ``arc``'s adapted parameter estimates,
             Eq. (RL12), each as (estimate - initial) / projection range (the plant as the base
             has identified it so far); needs base ``arc``; off by default.
+        observe_history: the observation ends with the torque error and the base command as
+            they were 1 to 128 control periods ago, Eq. (RL13) (a memory of the readings, in
+            which a plant's response or a noise level shows); off by default.
         level_scales: s of Eq. (RL1) per stiffness level (one value per level, each in (0, 1]),
             chosen by the measured level; () = ``residual_scale`` at every level, the default.
         residual_penalty: c_a of Eq. (RL3), the weight of -c_a a^2 in the agent's reward.
@@ -153,6 +158,7 @@ class ResidualConfig:
     observe_applied: bool = False
     observe_noise: bool = False
     observe_estimates: bool = False
+    observe_history: bool = False
     residual_penalty: float = 0.0
     overshoot_penalty: float = 0.0
     switch_gate: bool = False
@@ -178,6 +184,8 @@ class ResidualConfig:
             raise ValueError(
                 f"observe_estimates must be True or False, got {self.observe_estimates!r}"
             )
+        if not isinstance(self.observe_history, bool):
+            raise ValueError(f"observe_history must be True or False, got {self.observe_history!r}")
         if self.observe_estimates and self.base != ESTIMATING_BASE:
             raise ValueError(
                 f"observe_estimates needs base {ESTIMATING_BASE!r} (the controller that adapts "

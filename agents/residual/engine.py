@@ -18,7 +18,7 @@ from numba import njit
 from agents.classical import make_controller
 from agents.residual.baseline import BaseShadow
 from agents.residual.config import ResidualConfig
-from agents.residual.features import NoiseEstimate, base_estimates, features
+from agents.residual.features import NoiseEstimate, ReadingHistory, base_estimates, features
 from agents.residual.moves import fresh_moves, overshoot_cost, reset_rows
 from agents.residual.shaping import AppliedResidual
 from dvsa_gym.generators import RowGenerators
@@ -160,6 +160,12 @@ class ResidualEngine:
             else None
         )
         """Eq. (RL9) on the readings, with ``observe_noise`` (else None)."""
+        self.history = (
+            ReadingHistory(num_envs, self.layout, self.params.motor_torque_limit)
+            if config.observe_history
+            else None
+        )
+        """Eq. (RL13)'s memory of the readings, with ``observe_history`` (else None)."""
         self.shadow = (
             BaseShadow(task_config, config.base, self.params, config.control_period, num_envs)
             if reward_baseline
@@ -215,6 +221,9 @@ class ResidualEngine:
             self.noise.reset_rows()
             self.noise.update(self.obs)
         self._plan_base()
+        if self.history is not None:
+            self.history.reset_rows()
+            self.history.update(self.obs, self.base_command)
         return self.agent_observation()
 
     def _plan_base(self, rows: np.ndarray | None = None) -> None:
@@ -247,6 +256,7 @@ class ResidualEngine:
             self.config.preview,
             None if self.noise is None else self.noise.value,
             base_estimates(self.base) if self.config.observe_estimates else None,
+            None if self.history is None else self.history.value,
         )
 
     def step(
@@ -320,6 +330,8 @@ class ResidualEngine:
             if self.noise is not None:
                 self.noise.update(obs, ~ended)
             self._plan_base()
+            if self.history is not None:
+                self.history.update(obs, self.base_command, ~ended)
         mean_reward = np.empty(n)
         any_done = finish_decision(
             total, cfg.substeps, cfg.residual_penalty, action, stats["return"], ended, mean_reward
@@ -361,3 +373,6 @@ class ResidualEngine:
             self.noise.reset_rows(mask)
             self.noise.update(self.obs, mask)
         self._plan_base(mask)
+        if self.history is not None:
+            self.history.reset_rows(mask)
+            self.history.update(self.obs, self.base_command, mask)

@@ -84,6 +84,86 @@ def base_estimates(base: Any) -> np.ndarray:
     return (base.estimates - base.initial) / span
 
 
+HISTORY_LAGS = (1, 2, 4, 8, 16, 32, 64, 128)
+"""L of Eq. (RL13) [control periods]: how long ago each remembered reading was taken (0.1 to
+12.8 ms at 10 kHz), doubling so that a few entries span the ~10 ms in which a plant or a noise
+level shows."""
+HISTORY_FEATURES = (
+    *(f"torque error {lag} periods ago [Nm], Eq. (RL13)" for lag in HISTORY_LAGS),
+    *(f"u_base / tau_max {lag} periods ago, Eq. (RL13)" for lag in HISTORY_LAGS),
+)
+"""The last entries, present only with ``observe_history``: entries 5 and 16 of Eq. (RL2) as
+they were :data:`HISTORY_LAGS` control periods ago (before a row's first period: its first
+values)."""
+
+
+class ReadingHistory:
+    """Eq. (RL13), per row: the torque error r - tau_meas (entry 5 of Eq. RL2) and the base
+    command u_base / tau_max (entry 16) of the last max(:data:`HISTORY_LAGS`) control periods,
+    in a ring; :attr:`value` holds them :data:`HISTORY_LAGS` periods back (docs/residual.md,
+    Eq. RL13). Before a row has had that many periods, the missing past is its first values.
+
+    Call :meth:`update` once per control period, after the base controller has acted on the
+    reading, and :meth:`reset_rows` where an episode starts (before its first :meth:`update`).
+    """
+
+    def __init__(self, num_envs: int, layout: ObservationLayout, motor_torque_limit: float):
+        self._columns = (layout.torque_ref, layout.torque)
+        self._torque_limit = float(motor_torque_limit)
+        self._lags = np.asarray(HISTORY_LAGS, dtype=np.int64)
+        self.ring = np.zeros((num_envs, max(HISTORY_LAGS) + 1, 2))
+        """(error, u_base / tau_max) of each row's latest periods, newest at ``count % size``."""
+        self.count = np.zeros(num_envs, dtype=np.int64)
+        """Periods taken since the row's episode started."""
+        self.value = np.zeros((num_envs, len(HISTORY_FEATURES)))
+        """The entries of :data:`HISTORY_FEATURES` after the latest update."""
+
+    def reset_rows(self, mask: np.ndarray | None = None) -> None:
+        rows = slice(None) if mask is None else np.asarray(mask, dtype=bool)
+        self.count[rows] = 0
+        self.value[rows] = 0.0
+
+    def update(
+        self, obs: np.ndarray, base_command: np.ndarray, mask: np.ndarray | None = None
+    ) -> None:
+        """Take this period's reading and base command [Nm] of every row (or of ``mask``)."""
+        rows = np.ones(obs.shape[0], dtype=bool) if mask is None else np.asarray(mask, bool)
+        ref, torque = self._columns
+        update_history(
+            np.asarray(obs[:, ref] - obs[:, torque], dtype=np.float64),
+            np.asarray(base_command, dtype=np.float64) / self._torque_limit,
+            rows,
+            self._lags,
+            self.ring,
+            self.count,
+            self.value,
+        )
+
+
+@njit(cache=True, error_model="numpy")
+def update_history(error, command, rows, lags, ring, count, value):
+    """One period of Eq. (RL13) for the ``rows`` (N,) bool of :class:`ReadingHistory`'s
+    arrays, in place."""
+    size = ring.shape[1]
+    num_lags = lags.shape[0]
+    for i in range(error.shape[0]):
+        if not rows[i]:
+            continue
+        n = count[i]
+        if n == 0:  # the missing past is the first reading
+            for k in range(size):
+                ring[i, k, 0] = error[i]
+                ring[i, k, 1] = command[i]
+        else:
+            ring[i, n % size, 0] = error[i]
+            ring[i, n % size, 1] = command[i]
+        for j in range(num_lags):
+            past = (n - lags[j]) % size
+            value[i, j] = ring[i, past, 0]
+            value[i, num_lags + j] = ring[i, past, 1]
+        count[i] = n + 1
+
+
 PREVIEW_OFF = " (off: 0)"
 """Appended to the names of the preview entries when ``preview`` is off."""
 
@@ -101,7 +181,9 @@ def feature_names(config: ResidualConfig) -> tuple[str, ...]:
         names = (*names, LOWPASS_FEATURE)
     if config.observe_noise:
         names = (*names, NOISE_FEATURE)
-    return (*names, *ESTIMATE_FEATURES) if config.observe_estimates else names
+    if config.observe_estimates:
+        names = (*names, *ESTIMATE_FEATURES)
+    return (*names, *HISTORY_FEATURES) if config.observe_history else names
 
 
 class NoiseEstimate:
@@ -187,13 +269,16 @@ def features(
     preview: bool = True,
     noise: np.ndarray | None = None,
     estimates: np.ndarray | None = None,
+    history: np.ndarray | None = None,
 ) -> np.ndarray:
     """Eq. (RL2): the agent's scaled observation (N, 25) from the env observation (N, 13) and
     the base controller's own state (its prefiltered torque target and supervisor phase); with
     ``lowpass`` (the high-pass on), m of Eq. (RL4) is a 26th entry; with ``noise`` (the
     :attr:`NoiseEstimate.value` of ``observe_noise``) the noise estimate of Eq. (RL9) is the
     next; with ``estimates`` (N, 6) (:func:`base_estimates`, ``observe_estimates``) the six
-    entries of Eq. (RL12) are the last, clipped as the others are; with ``preview`` False the
+    entries of Eq. (RL12) are next; with ``history`` (N, 16) (:attr:`ReadingHistory.value`,
+    ``observe_history``) the entries of Eq. (RL13) are the last, each clipped as the others
+    are; with ``preview`` False the
     preview entries 1-4 are 0 (``ResidualConfig.preview``).
     ``level_stiffness``, if given, is ``np.asarray(params.level_stiffness)`` computed once by
     the caller (it is rebuilt from ``params`` on every call otherwise). One compiled pass,
@@ -202,7 +287,8 @@ def features(
     n = obs.shape[0]
     extra = (lowpass is not None) + (noise is not None)
     more = 0 if estimates is None else len(ESTIMATE_FEATURES)
-    out = np.zeros((n, len(FEATURE_NAMES) + extra + more), dtype=np.float32)
+    past = 0 if history is None else len(HISTORY_FEATURES)
+    out = np.zeros((n, len(FEATURE_NAMES) + extra + more + past), dtype=np.float32)
     if level_stiffness is None:
         level_stiffness = np.asarray(params.level_stiffness, dtype=np.float64)
     has_base = base is not None
@@ -222,7 +308,11 @@ def features(
         _NO_FLOATS if noise is None else np.asarray(noise, dtype=np.float64).reshape(n),
     )
     if estimates is not None:
-        out[:, -more:] = np.clip(estimates, -10.0, 10.0)
+        out[:, len(FEATURE_NAMES) + extra : len(FEATURE_NAMES) + extra + more] = np.clip(
+            estimates, -10.0, 10.0
+        )
+    if history is not None:
+        out[:, -past:] = np.clip(history, -10.0, 10.0)
     return out
 
 

@@ -12,7 +12,7 @@ import numpy as np
 
 from agents.classical import make_controller
 from agents.residual.config import MODEL_FILE, ResidualConfig, load_config
-from agents.residual.features import NoiseEstimate, base_estimates, features
+from agents.residual.features import NoiseEstimate, ReadingHistory, base_estimates, features
 from agents.residual.shaping import AppliedResidual
 from dvsa_gym.observation import ObservationLayout
 from dvsa_gym.params import DVSAParams
@@ -58,6 +58,11 @@ class ResidualPolicy:
             if self.config.observe_noise
             else None
         )
+        self._history = (
+            ReadingHistory(num_envs, self.layout, self.params.motor_torque_limit)
+            if self.config.observe_history
+            else None
+        )
         if self.base is not None:
             self.base.reset(num_envs)
 
@@ -76,6 +81,8 @@ class ResidualPolicy:
                 self._applied.reset_rows(start)
                 if self._noise is not None:
                     self._noise.reset_rows(start)
+                if self._history is not None:
+                    self._history.reset_rows(start)
                 if self.base is not None:
                     self.base.reset_rows(start)
         if not np.isfinite(obs).all():
@@ -87,6 +94,8 @@ class ResidualPolicy:
             level = np.rint(obs[:, self.layout.requested_level]).astype(np.int64)
         else:
             u_base, level = self.base.act(obs)
+        if self._history is not None:  # Eq. (RL13) takes every period's reading
+            self._history.update(obs, u_base)
         decide = self._count % self.config.substeps == 0
         if decide.any():
             agent_obs = features(
@@ -100,6 +109,7 @@ class ResidualPolicy:
                 preview=self.config.preview,
                 noise=None if self._noise is None else self._noise.value,
                 estimates=base_estimates(self.base) if self.config.observe_estimates else None,
+                history=None if self._history is None else self._history.value,
             )
             act = self._actors[bool(deterministic)](agent_obs)
             self._action = np.where(decide, act, self._action)
