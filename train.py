@@ -68,6 +68,7 @@ DEFAULTS: dict[str, Any] = {
     "observe_noise": False,
     "observe_estimates": False,
     "observe_history": False,
+    "bumpless_start": False,
     "residual_penalty": 0.02,
     "overshoot_penalty": 0.0,
     "reward_baseline": False,
@@ -300,6 +301,12 @@ def parse_args(argv: list[str] | None = None) -> dict[str, Any]:
         action=argparse.BooleanOptionalAction,
         help="end the agent's observation with the torque error and the base command of 1 to "
         "128 control periods ago, Eq. RL13 (default " + _on_off("observe_history") + ")",
+    )
+    add(
+        "--bumpless-start",
+        action=argparse.BooleanOptionalAction,
+        help="keep the residual at 0 until the reference first moves in the episode, Eq. RL14 "
+        "(default " + _on_off("bumpless_start") + ")",
     )
     add(
         "--reward-baseline",

@@ -8,6 +8,8 @@
     python benchmarks/step_cases.py models/residual --split   # also by time since the move
     python benchmarks/step_cases.py models/residual --quiet-levels 0 1 2  # residual at level 3 only
     python benchmarks/step_cases.py models/residual --settled-band 0.005
+    python benchmarks/step_cases.py models/residual --exact-hold 0.5
+    python benchmarks/step_cases.py models/residual --bumpless-start
 
 Prints the ratio of mean IAEs (rectangle rule, as the training engine's) for every case of the
 step-like families, then per family over all of the suite's families. The variants change the
@@ -25,6 +27,11 @@ the case's episodes in the windows of time since the last move of ``benchmarks/s
   constant tau [s], restarted where each hold begins.
 - ``--quiet-levels L ...``: a_applied is 0 while the measured level is one of these (what the
   residual at those levels is worth, family by family).
+- ``--bumpless-start``: a_applied is 0 until the observed reference first moves in the
+  episode (the base alone at rest before the first move).
+- ``--exact-hold SIGMA``: Eq. (RL8)'s band for the whole hold in rows whose measured deflection
+  noise (Eq. RL9, in units of 2 urad) is under SIGMA: exact sensors read about 0, the
+  realistic ones about 1.
 """
 
 from __future__ import annotations
@@ -44,6 +51,7 @@ from agents import make_controller  # noqa: E402
 from agents.evaluation.runner import CONTROL_PERIOD, run_case  # noqa: E402
 from agents.evaluation.suites import suite  # noqa: E402
 from agents.residual import load_policy  # noqa: E402
+from agents.residual.features import NoiseEstimate  # noqa: E402
 from dvsa_gym.observation import ObservationLayout  # noqa: E402
 from dvsa_gym.params import DVSAParams  # noqa: E402
 
@@ -90,6 +98,70 @@ def band_settled_mean(tau: float, control_period: float) -> None:
     shaping.AppliedResidual.__call__ = call
 
 
+def exact_sensor_holds(threshold: float, control_period: float, column: int) -> None:
+    """Patch :class:`agents.residual.shaping.AppliedResidual` so that Eq. (RL8)'s band holds for
+    the whole hold (not only its window) in rows whose measured deflection noise, Eq. (RL9)
+    (:class:`agents.residual.features.NoiseEstimate` on observation column ``column``, in units
+    of the realistic preset's 2 urad, after its first 5 readings), is under ``threshold``: where
+    the sensors read exactly, the residual keeps the value it had when the hold began."""
+    shaped = shaping.AppliedResidual.__call__
+    reset = shaping.AppliedResidual.reset_rows
+
+    def estimate(self, n: int) -> NoiseEstimate:
+        noise = getattr(self, "_exact_noise", None)
+        if noise is None or noise.value.shape[0] != n:
+            noise = self._exact_noise = NoiseEstimate(n, control_period, column)
+        return noise
+
+    def reset_rows(self, mask=None):
+        reset(self, mask)
+        estimate(self, self.value.shape[0]).reset_rows(mask)
+
+    def call(self, action, base, obs=None):
+        value = shaped(self, action, base, obs)
+        noise = estimate(self, value.shape[0])
+        noise.update(obs)
+        change = self._change_state
+        bound = self.config.hold_change_limit_per_nm * self.moves["height"]
+        clipped = np.clip(value, change["anchor"] - bound, change["anchor"] + bound)
+        exact = self.held & (noise.value < threshold) & (noise.readings > 4)
+        self.value = np.where(exact, clipped, value)
+        return self.value
+
+    shaping.AppliedResidual.__call__ = call
+    shaping.AppliedResidual.reset_rows = reset_rows
+
+
+def bumpless_start(column: int) -> None:
+    """Patch :class:`agents.residual.shaping.AppliedResidual` so that a_applied is 0 in every
+    row until its observed reference (column ``column``) first moves in the episode: the
+    residual starts bumplessly, with the base alone at rest before the first move."""
+    shaped = shaping.AppliedResidual.__call__
+    reset = shaping.AppliedResidual.reset_rows
+
+    def reset_rows(self, mask=None):
+        reset(self, mask)
+        if getattr(self, "_first_ref", None) is not None:
+            rows = slice(None) if mask is None else np.asarray(mask, dtype=bool)
+            self._first_ref[rows] = np.nan
+
+    def call(self, action, base, obs=None):
+        value = shaped(self, action, base, obs)
+        reference = np.asarray(obs[:, column], dtype=np.float64)
+        first = getattr(self, "_first_ref", None)
+        if first is None or first.shape != reference.shape:
+            first = self._first_ref = np.full(reference.shape, np.nan)
+            self._moved = np.zeros(reference.shape, dtype=bool)
+        fresh = np.isnan(first)
+        first[fresh] = reference[fresh]
+        self._moved = np.where(fresh, False, self._moved | (reference != first))
+        self.value = np.where(self._moved, value, 0.0)
+        return self.value
+
+    shaping.AppliedResidual.__call__ = call
+    shaping.AppliedResidual.reset_rows = reset_rows
+
+
 def quiet_levels(levels: tuple[int, ...], column: int) -> None:
     """Patch :class:`agents.residual.shaping.AppliedResidual` so that a_applied is 0 wherever
     the measured stiffness level (observation column ``column``) is one of ``levels``: the
@@ -122,6 +194,15 @@ def main() -> None:
     parser.add_argument(
         "--quiet-levels", type=int, nargs="+", metavar="L", help="a_applied = 0 at these levels"
     )
+    parser.add_argument(
+        "--exact-hold",
+        type=float,
+        metavar="SIGMA",
+        help="RL8's band for the whole hold where the measured noise (Eq. RL9) is under SIGMA",
+    )
+    parser.add_argument(
+        "--bumpless-start", action="store_true", help="a_applied = 0 until the first move"
+    )
     args = parser.parse_args()
     if args.hold_window is not None:
         if not args.hold_window > 0:
@@ -140,6 +221,12 @@ def main() -> None:
         if not all(0 <= level <= top for level in args.quiet_levels):
             parser.error(f"--quiet-levels must be levels in [0, {top}], got {args.quiet_levels}")
         quiet_levels(tuple(args.quiet_levels), ObservationLayout().stiffness_level)
+    if args.exact_hold is not None:
+        if not args.exact_hold > 0:
+            parser.error(f"--exact-hold must be > 0, got {args.exact_hold}")
+        exact_sensor_holds(args.exact_hold, CONTROL_PERIOD, ObservationLayout().deflection)
+    if args.bumpless_start:
+        bumpless_start(ObservationLayout().torque_ref)
     policies = {"arc": make_controller("arc"), "residual": load_policy(args.model)}
     families: dict[str, list[tuple[float, float]]] = {}
     for case in suite(SUITE):

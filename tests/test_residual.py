@@ -1021,8 +1021,15 @@ def test_observe_applied_shows_the_agent_the_residual_the_shapers_let_through():
         (["--observe-noise"], lambda c: c.observe_noise),
         (["--observe-estimates"], lambda c: c.observe_estimates),
         (["--observe-history"], lambda c: c.observe_history),
+        (["--bumpless-start"], lambda c: c.bumpless_start),
     ],
-    ids=["rate-limited-observe-applied", "observe-noise", "observe-estimates", "observe-history"],
+    ids=[
+        "rate-limited-observe-applied",
+        "observe-noise",
+        "observe-estimates",
+        "observe-history",
+        "bumpless-start",
+    ],
 )
 def test_a_model_with_policy_state_scores_the_same_in_validation_and_evaluate(
     tmp_path, flags, trained_as
@@ -1187,6 +1194,35 @@ def test_observe_history_ends_the_observation_with_the_readings_of_1_to_128_peri
     np.testing.assert_array_equal(fresh[1, -16:], obs[1, -16:])  # row 1 carries on
     with pytest.raises(ValueError, match="observe_history must be True or False"):
         ResidualConfig(observe_history=1)
+
+
+def test_bumpless_start_keeps_the_residual_at_zero_until_the_reference_first_moves():
+    """Eq. (RL14): a_applied is 0 while the observed reference has stayed at 0 Nm since the
+    episode started, then follows the agent (and stays free when the reference comes back to
+    0); a restarted row waits for its own first move; without the option nothing changes; it is
+    in the signature."""
+    from agents.residual.shaping import AppliedResidual
+    from dvsa_gym.observation import ObservationLayout
+
+    layout = ObservationLayout()
+    config = ResidualConfig(bumpless_start=True)
+    assert config.env_signature()["bumpless_start"] is True
+    assert "bumpless_start" not in ResidualConfig().env_signature()
+    applied = AppliedResidual(config, 2, layout)
+    plain = AppliedResidual(ResidualConfig(), 2, layout)
+    obs = np.zeros((2, layout.size))
+    action = np.array([0.3, -0.2])
+    for _ in range(5):
+        np.testing.assert_array_equal(applied(action, None, obs), [0.0, 0.0])
+        np.testing.assert_array_equal(plain(action, None, obs), action)
+    obs[1, layout.torque_ref] = 0.5  # row 1's reference moves
+    np.testing.assert_array_equal(applied(action, None, obs), [0.0, -0.2])
+    obs[1, layout.torque_ref] = 0.0  # and comes back: the residual stays free
+    np.testing.assert_array_equal(applied(action, None, obs), [0.0, -0.2])
+    applied.reset_rows(np.array([False, True]))
+    np.testing.assert_array_equal(applied(action, None, obs), [0.0, 0.0])
+    with pytest.raises(ValueError, match="bumpless_start must be True or False"):
+        ResidualConfig(bumpless_start="on")
 
 
 def test_train_defaults_are_the_adopted_recipe_and_pure_rl_drops_its_shapers():

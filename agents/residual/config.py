@@ -56,6 +56,7 @@ FIELDS_ADDED_LATER: dict[str, Any] = {
     "observe_noise": False,
     "observe_estimates": False,
     "observe_history": False,
+    "bumpless_start": False,
 }
 """Fields of :class:`ResidualConfig` added after model files were written, with the value that
 such files had in effect: a task record leaves a field out at that value
@@ -72,6 +73,7 @@ OPTIONAL_SIGNATURE_FIELDS = (
     "observe_noise",
     "observe_estimates",
     "observe_history",
+    "bumpless_start",
 )
 """Fields added later that change what an action does or what an observation entry means: in
 the signature when not at their earlier value."""
@@ -126,6 +128,10 @@ class ResidualConfig:
         observe_history: the observation ends with the torque error and the base command as
             they were 1 to 128 control periods ago, Eq. (RL13) (a memory of the readings, in
             which a plant's response or a noise level shows); off by default.
+        bumpless_start: Eq. (RL14): a_applied is 0 until the observed reference first moves
+            from 0 Nm in the episode, so the base alone holds the joint at rest before the
+            first move (the residual starts bumplessly, as the base's prefilter does); off by
+            default.
         level_scales: s of Eq. (RL1) per stiffness level (one value per level, each in (0, 1]),
             chosen by the measured level; () = ``residual_scale`` at every level, the default.
         residual_penalty: c_a of Eq. (RL3), the weight of -c_a a^2 in the agent's reward.
@@ -159,6 +165,7 @@ class ResidualConfig:
     observe_noise: bool = False
     observe_estimates: bool = False
     observe_history: bool = False
+    bumpless_start: bool = False
     residual_penalty: float = 0.0
     overshoot_penalty: float = 0.0
     switch_gate: bool = False
@@ -184,6 +191,8 @@ class ResidualConfig:
             raise ValueError(
                 f"observe_estimates must be True or False, got {self.observe_estimates!r}"
             )
+        if not isinstance(self.bumpless_start, bool):
+            raise ValueError(f"bumpless_start must be True or False, got {self.bumpless_start!r}")
         if not isinstance(self.observe_history, bool):
             raise ValueError(f"observe_history must be True or False, got {self.observe_history!r}")
         if self.observe_estimates and self.base != ESTIMATING_BASE:

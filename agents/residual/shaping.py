@@ -27,6 +27,8 @@ class AppliedResidual:
     - the overshoot guard (``overshoot_guard`` g, None = off), Eq. (RL7): while the observed
       reference is held after a move, a residual that would push the measured torque on past
       it (within g of the move's height, or beyond) is 0;
+    - the bumpless start (``bumpless_start``), Eq. (RL14): a_applied is 0 until the observed
+      reference first moves from 0 Nm in the episode;
     - the scale of Eq. (RL1) itself, per level and in holds (:meth:`torque_fraction`).
     """
 
@@ -39,8 +41,11 @@ class AppliedResidual:
         self.lowpass = np.zeros(num_envs)
         """m of Eq. (RL4)."""
         self._tracking = config.tracks_holds
-        if self._tracking and layout is None:
-            raise ValueError("the overshoot guard and the hold scale need the observation layout")
+        if (self._tracking or config.bumpless_start) and layout is None:
+            raise ValueError(
+                "the overshoot guard, the hold shapers and the bumpless start need the "
+                "observation layout"
+            )
         self._columns = None if layout is None else (layout.torque, layout.torque_ref)
         self.moves = fresh_moves(num_envs)
         """The move tracker of Eqs. (RL1) (the hold scale) and (RL7), on the observed
@@ -53,6 +58,9 @@ class AppliedResidual:
         """Eq. (RL8): a_applied where the current hold began, periods since then, and whether
         the row was held in the last period."""
         self._change_window = round(HOLD_CHANGE_WINDOW / config.control_period)
+        self.started = np.zeros(num_envs, dtype=bool)
+        """Eq. (RL14): whether each row's observed reference has moved from 0 Nm in this
+        episode (with ``bumpless_start``; a_applied is 0 until it has)."""
 
     @staticmethod
     def _fresh_hold_state(n: int) -> dict[str, np.ndarray]:
@@ -107,12 +115,14 @@ class AppliedResidual:
             self.moves = fresh_moves(self.value.shape[0])
             self._hold_state = self._fresh_hold_state(self.value.shape[0])
             self._change_state = self._fresh_change_state(self.value.shape[0])
+            self.started[:] = False
         else:
             self.value[mask] = 0.0
             self.lowpass[mask] = 0.0
             reset_rows(self.moves, fresh_moves, mask)
             reset_rows(self._hold_state, self._fresh_hold_state, mask)
             reset_rows(self._change_state, self._fresh_change_state, mask)
+            self.started[mask] = False
 
     def __call__(
         self, action: np.ndarray, base: Any, obs: np.ndarray | None = None
@@ -166,5 +176,8 @@ class AppliedResidual:
                 moves["height"],
                 self.held,
             )  # Eq. (RL7)
+        if cfg.bumpless_start:  # Eq. (RL14)
+            self.started |= np.asarray(obs[:, self._columns[1]]) != 0.0
+            shaped = np.where(self.started, shaped, 0.0)
         self.value = np.where(hold, self.value, shaped)
         return self.value
