@@ -27,8 +27,8 @@ the case's episodes in the windows of time since the last move of ``benchmarks/s
   constant tau [s], restarted where each hold begins.
 - ``--quiet-levels L ...``: a_applied is 0 while the measured level is one of these (what the
   residual at those levels is worth, family by family).
-- ``--bumpless-start``: a_applied is 0 until the observed reference first moves in the
-  episode (the base alone at rest before the first move).
+- ``--bumpless-start``: the model's shapers with Eq. (RL14) on (``ResidualConfig.bumpless_start``:
+  a_applied is 0 until the observed reference first moves from 0 Nm in the episode).
 - ``--exact-hold SIGMA``: Eq. (RL8)'s band for the whole hold in rows whose measured deflection
   noise (Eq. RL9, in units of 2 urad) is under SIGMA: exact sensors read about 0, the
   realistic ones about 1.
@@ -37,6 +37,7 @@ the case's episodes in the windows of time since the last move of ``benchmarks/s
 from __future__ import annotations
 
 import argparse
+import dataclasses
 import sys
 from pathlib import Path
 
@@ -132,36 +133,6 @@ def exact_sensor_holds(threshold: float, control_period: float, column: int) -> 
     shaping.AppliedResidual.reset_rows = reset_rows
 
 
-def bumpless_start(column: int) -> None:
-    """Patch :class:`agents.residual.shaping.AppliedResidual` so that a_applied is 0 in every
-    row until its observed reference (column ``column``) first moves in the episode: the
-    residual starts bumplessly, with the base alone at rest before the first move."""
-    shaped = shaping.AppliedResidual.__call__
-    reset = shaping.AppliedResidual.reset_rows
-
-    def reset_rows(self, mask=None):
-        reset(self, mask)
-        if getattr(self, "_first_ref", None) is not None:
-            rows = slice(None) if mask is None else np.asarray(mask, dtype=bool)
-            self._first_ref[rows] = np.nan
-
-    def call(self, action, base, obs=None):
-        value = shaped(self, action, base, obs)
-        reference = np.asarray(obs[:, column], dtype=np.float64)
-        first = getattr(self, "_first_ref", None)
-        if first is None or first.shape != reference.shape:
-            first = self._first_ref = np.full(reference.shape, np.nan)
-            self._moved = np.zeros(reference.shape, dtype=bool)
-        fresh = np.isnan(first)
-        first[fresh] = reference[fresh]
-        self._moved = np.where(fresh, False, self._moved | (reference != first))
-        self.value = np.where(self._moved, value, 0.0)
-        return self.value
-
-    shaping.AppliedResidual.__call__ = call
-    shaping.AppliedResidual.reset_rows = reset_rows
-
-
 def quiet_levels(levels: tuple[int, ...], column: int) -> None:
     """Patch :class:`agents.residual.shaping.AppliedResidual` so that a_applied is 0 wherever
     the measured stiffness level (observation column ``column``) is one of ``levels``: the
@@ -225,9 +196,11 @@ def main() -> None:
         if not args.exact_hold > 0:
             parser.error(f"--exact-hold must be > 0, got {args.exact_hold}")
         exact_sensor_holds(args.exact_hold, CONTROL_PERIOD, ObservationLayout().deflection)
-    if args.bumpless_start:
-        bumpless_start(ObservationLayout().torque_ref)
-    policies = {"arc": make_controller("arc"), "residual": load_policy(args.model)}
+    residual = load_policy(args.model)
+    if args.bumpless_start:  # Eq. (RL14) on a model trained without it
+        residual.config = dataclasses.replace(residual.config, bumpless_start=True)
+        residual.reset(1)
+    policies = {"arc": make_controller("arc"), "residual": residual}
     families: dict[str, list[tuple[float, float]]] = {}
     for case in suite(SUITE):
         episodes = run_case(case, policies).episodes
