@@ -9,11 +9,12 @@ The agent's action is added to the base controller's motor command (agents/resid
 the default base is ``arc``) and decided every ``--decision-period`` seconds; training covers
 the operating envelope (docs/envelope.md): seeded ``random-envelope`` scenarios, J and B drawn
 within ±40 % per episode, and the 64 envs split between ideal, realistic, noisier and undelayed
-sensors (``--nonidealities envelope``). ``--scenario random --nonidealities training --base
-drc-i --validation-suite validation --timesteps 4000000 --eval-freq 1000000
+sensors (``--nonidealities envelope``); the residual is held at 0 until the reference first
+moves in an episode (``--bumpless-start``, Eq. RL14). ``--scenario random --nonidealities
+training --base drc-i --validation-suite validation --timesteps 4000000 --eval-freq 1000000
 --hold-rate-limit-per-nm off --hold-change-limit-per-nm off --no-observe-applied
---selection-mean-target 1 --selection-overshoot-margin off`` is the recipe of the earlier
-release. Every ``--eval-freq`` decisions the model is validated on the suite
+--no-bumpless-start --selection-mean-target 1 --selection-overshoot-margin off`` is the recipe
+of the earlier release. Every ``--eval-freq`` decisions the model is validated on the suite
 ``validation-envelope`` (the envelope's families on scenarios and seeds of their own, never the
 sealed ``test``), and the model ranked first by Eq. (RL5″) is kept (no step segment more than 1
 pp over the base's overshoot, then the lowest S of Eq. RL5′); control metrics go to TensorBoard
@@ -68,7 +69,7 @@ DEFAULTS: dict[str, Any] = {
     "observe_noise": False,
     "observe_estimates": False,
     "observe_history": False,
-    "bumpless_start": False,
+    "bumpless_start": True,
     "residual_penalty": 0.02,
     "overshoot_penalty": 0.0,
     "reward_baseline": False,
@@ -101,11 +102,13 @@ PURE_RL_DEFAULTS: dict[str, Any] = {
     "hold_rate_limit_per_nm": None,
     "hold_change_limit_per_nm": None,
     "observe_applied": False,
+    "bumpless_start": False,
     "selection_overshoot_margin": None,
 }
 """With ``--base none`` these options default to off (each can still be given): the residual is
 then the whole command, and a rate limit or a change bound (Eq. RL8) sized for a correction of
-``arc``'s would freeze it.
+``arc``'s would freeze it, and a bumpless start (Eq. RL14) would leave a joint whose reference
+never moves without any control.
 Eq. (RL5″)'s margin keeps a residual from adding overshoot to its base; pure RL has no base,
 and no checkpoint of five pure-RL seeds was within the margin (the least excess: +29.8 pp), so
 the key ranked them by the excess alone and kept models with S up to 147 where S alone keeps
@@ -306,7 +309,7 @@ def parse_args(argv: list[str] | None = None) -> dict[str, Any]:
         "--bumpless-start",
         action=argparse.BooleanOptionalAction,
         help="keep the residual at 0 until the reference first moves in the episode, Eq. RL14 "
-        "(default " + _on_off("bumpless_start") + ")",
+        "(default " + _on_off("bumpless_start") + "; off with --base none)",
     )
     add(
         "--reward-baseline",

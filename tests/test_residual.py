@@ -1229,18 +1229,22 @@ def test_train_defaults_are_the_adopted_recipe_and_pure_rl_drops_its_shapers():
     """train.py's defaults (docs/envelope.md, "The adopted recipe"): the residual's change
     limited per Nm of the move and bounded for 50 ms after it (Eq. RL8, C = 2e-3 / Nm), the
     agent told what was applied, and selection by Eq. (RL5″) with m = 0.8 and a 1 pp overshoot
-    margin. ``--base none`` has no base to correct, so the rate limit, the change bound, the
-    applied-residual entry and the overshoot margin are off unless given (selection by S of
-    Eq. RL5′); 'off' turns each off."""
+    margin, and the residual held at 0 until the reference first moves (Eq. RL14). ``--base
+    none`` has no base to correct, so the rate limit, the change bound, the applied-residual
+    entry, the bumpless start and the overshoot margin are off unless given (selection by S of
+    Eq. RL5′); 'off' (or ``--no-...``) turns each off."""
     options = train.parse_args([])
     assert options["hold_rate_limit_per_nm"] == 1e-4 and options["observe_applied"] is True
     assert options["hold_change_limit_per_nm"] == 2e-3
+    assert options["bumpless_start"] is True
+    assert train.parse_args(["--no-bumpless-start"])["bumpless_start"] is False
     assert options["selection_mean_target"] == 0.8
     assert options["selection_overshoot_margin"] == 1.0
     pure = train.parse_args(["--base", "none"])
     assert pure["hold_rate_limit_per_nm"] is None and pure["observe_applied"] is False
-    assert pure["hold_change_limit_per_nm"] is None
+    assert pure["hold_change_limit_per_nm"] is None and pure["bumpless_start"] is False
     assert pure["selection_overshoot_margin"] is None
+    assert train.parse_args(["--base", "none", "--bumpless-start"])["bumpless_start"] is True
     assert pure["selection_mean_target"] == 0.8
     asked = train.parse_args(
         ["--base", "none", "--hold-rate-limit-per-nm", "2e-4", "--selection-overshoot-margin", "1"]
