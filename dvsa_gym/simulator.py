@@ -20,6 +20,7 @@ randomized parameters from each row's Generator, and answers queries.
 
 from __future__ import annotations
 
+import dataclasses
 from collections.abc import Sequence
 from dataclasses import dataclass
 
@@ -29,6 +30,17 @@ from dvsa_gym import dynamics, kernels
 from dvsa_gym.dynamics import TH_M, W_L
 from dvsa_gym.generators import draw_standard_normal
 from dvsa_gym.params import DVSAParams, NonIdealities, randomized
+
+ROW_PLANT_FIELDS = (
+    "motor_inertia",
+    "load_inertia",
+    "motor_damping",
+    "load_damping",
+    "level_stiffness_scale",
+)
+"""The :class:`DVSAParams` fields in which one row's true plant may differ from another's in one
+:class:`Simulator`: they enter only the row's ZOH table and true stiffness (Eq. M4), the fields
+that parameter randomization draws per row (:func:`dvsa_gym.params.randomized`)."""
 
 
 @dataclass
@@ -60,6 +72,13 @@ class Simulator:
         substeps: inner ZOH steps per control period (the simulation period is
             ``control_period / substeps``).
         num_envs: N, the leading axis of every array.
+        plants: optionally the true parameters of every row (N entries, kept across resets),
+            where they differ from ``params``: a model-mismatch case beside nominal ones in one
+            batch. A plant may differ from ``params`` only in :data:`ROW_PLANT_FIELDS`, the
+            fields that enter a row's ZOH table alone (those that parameter randomization
+            draws per row); its table is ``dynamics.discretize(plant)``'s, as a simulator made
+            with ``params=plant`` has. Not with ``param_randomization`` > 0, which draws the
+            rows' plants itself.
     """
 
     NOISE_BLOCK = 256
@@ -72,6 +91,7 @@ class Simulator:
         control_period: float,
         substeps: int = 1,
         num_envs: int = 1,
+        plants: Sequence[DVSAParams] | None = None,
     ) -> None:
         if not (isinstance(substeps, int) and substeps >= 1):
             raise ValueError(f"substeps must be an int >= 1, got {substeps!r}")
@@ -98,6 +118,8 @@ class Simulator:
         self._K = np.array(self._nominal.stiffness)[None]
         self._nominal_K = np.array(self._nominal.stiffness)
         self._table_row = np.zeros(n, dtype=np.intp)
+        if plants is not None:
+            self._use_plants(plants)
         # Scalars of the kernels, in the order documented in dvsa_gym.kernels.
         self._constants = (
             float(params.gear_ratio),
@@ -138,6 +160,42 @@ class Simulator:
         self.motor_torque = np.zeros(n)
         self.switch_blocked = np.zeros(n, dtype=bool)
         self.time = np.zeros(n)
+
+    def _use_plants(self, plants: Sequence[DVSAParams]) -> None:
+        """One ZOH table per distinct plant of ``plants`` (the ``plants`` argument)."""
+        plants = list(plants)
+        n = self.num_envs
+        if len(plants) != n:
+            raise ValueError(f"plants has {len(plants)} entries, but num_envs is {n}")
+        if self.nonidealities.randomizes:
+            raise ValueError(
+                "plants cannot be given with param_randomization > 0 (it draws every row's "
+                f"plant), got param_randomization={self.nonidealities.param_randomization!r}"
+            )
+        fixed = {
+            f.name: getattr(self.params, f.name)
+            for f in dataclasses.fields(self.params)
+            if f.name not in ROW_PLANT_FIELDS
+        }
+        tables: dict[DVSAParams, int] = {self.params: 0}
+        for i, plant in enumerate(plants):
+            if not isinstance(plant, DVSAParams):
+                raise TypeError(f"plants[{i}] must be a DVSAParams, got {type(plant).__name__}")
+            for name, value in fixed.items():
+                if getattr(plant, name) != value:
+                    raise ValueError(
+                        f"plants[{i}].{name} is {getattr(plant, name)!r} but params has "
+                        f"{value!r}; a row's plant may differ only in {ROW_PLANT_FIELDS}"
+                    )
+            tables.setdefault(plant, len(tables))
+        G, K = [self._G[0]], [self._K[0]]
+        for plant in list(tables)[1:]:
+            model = dynamics.discretize(plant, self.sim_period)
+            G.append(np.concatenate([model.A_d, model.B_d], axis=-1))
+            K.append(np.array(model.stiffness))
+        self._G, self._K = np.stack(G), np.stack(K)
+        self._table_row = np.array([tables[p] for p in plants], dtype=np.intp)
+        self.true_params = plants
 
     # ------------------------------------------------------------------ kernel arguments
     def _joints(self) -> tuple:

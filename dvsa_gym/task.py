@@ -200,9 +200,18 @@ class Task:
     simulator one control period with the scenario's disturbances and contact, compute the
     reward (Eq. R1), termination (|z_1| beyond the deflection limit, or a non-finite state) and
     truncation (end of the scenario).
+
+    Args:
+        config: the task.
+        num_envs: N.
+        plants: optionally the true parameters of every row where they differ from the
+            config's (N entries; :class:`dvsa_gym.simulator.Simulator`'s ``plants``): the
+            config's parameters stay what the task's limits and every model-based reader use.
     """
 
-    def __init__(self, config: TaskConfig, num_envs: int) -> None:
+    def __init__(
+        self, config: TaskConfig, num_envs: int, plants: Sequence[DVSAParams] | None = None
+    ) -> None:
         if not isinstance(config, TaskConfig):
             raise TypeError(f"config must be a TaskConfig, got {type(config).__name__}")
         num_envs = _int_in("num_envs", num_envs, 1, MAX_NUM_ENVS)
@@ -241,7 +250,12 @@ class Task:
                 scenario.duration, dt, config.max_steps_per_episode, f"scenario {scenario.name!r}"
             )
         self.sim = Simulator(
-            self.params, self.nonidealities, dt, substeps=config.substeps, num_envs=num_envs
+            self.params,
+            self.nonidealities,
+            dt,
+            substeps=config.substeps,
+            num_envs=num_envs,
+            plants=plants,
         )
         self.batch = ScenarioBatch(self._fixed_scenarios or [_placeholder()] * num_envs)
         """The scenario of every row (for a generator, drawn anew at each reset)."""

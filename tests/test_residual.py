@@ -862,8 +862,10 @@ def test_family_validator_scores_what_evaluate_scores_with_arc_on_the_envelope_p
 
 
 def test_family_validator_simulates_a_mismatched_plant_under_the_nominal_controller():
-    """A ``mismatch-40`` case runs on an engine of its own whose joints have the case's plant,
-    while ``arc`` keeps the nominal model, as the evaluator runs it."""
+    """A ``mismatch-40`` case shares an engine with the nominal cases of its sensor preset, its
+    rows simulating the case's plant while ``arc`` keeps the nominal model, as the evaluator
+    runs it; each case scores as it does alone (to round-off: NumPy's matrix products in
+    ``arc``'s law may sum in another order for another number of rows)."""
     from agents import make_controller
     from agents.evaluation import run_case
     from agents.evaluation.suites import NOMINAL, EvalCase
@@ -880,6 +882,11 @@ def test_family_validator_simulates_a_mismatched_plant_under_the_nominal_control
         iae = [np.sum(np.abs(e.torque - e.torque_ref)[1:]) * 1e-4 for e in result.episodes["arc"]]
         assert scores.iae[case.family] == pytest.approx(np.mean(iae), rel=1e-6)
     assert scores.iae["mismatch-40"] != pytest.approx(scores.iae["step"], rel=1e-3)
+    validator = FamilyValidator(ResidualConfig(base="arc"), suite)
+    assert len(validator._groups) == 1  # one engine for both plants
+    for case in suite:
+        alone = FamilyValidator(ResidualConfig(base="arc"), (case,)).run_base()
+        assert alone.iae[case.family] == pytest.approx(scores.iae[case.family], rel=1e-12)
 
 
 def test_model_actor_is_exactly_sb3_predict():

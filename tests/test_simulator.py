@@ -101,6 +101,41 @@ def test_parameter_randomization_is_seeded_and_bounded():
     assert a.true_params[0] != a.true_params[1]
 
 
+def test_rows_with_plants_of_their_own_step_as_simulators_made_with_those_plants():
+    """A mismatch case shares a batch with nominal ones: each row, bit for bit, as alone."""
+    heavy = PAPER.replace(load_inertia=PAPER.load_inertia * 1.4)
+    light = PAPER.replace(motor_damping=PAPER.motor_damping * 0.6)
+    plants = [heavy, PAPER, light, heavy]
+    ni = NonIdealities.realistic()
+    batch = Simulator(PAPER, ni, DT, num_envs=4, plants=plants)
+    alone = [Simulator(p, ni, DT) for p in plants]
+    batch.reset([np.random.default_rng(i) for i in range(4)], initial_level=2)
+    rngs = [[np.random.default_rng(i)] for i in range(4)]
+    for sim, rng in zip(alone, rngs, strict=True):
+        sim.reset(rng, initial_level=2)
+    command = np.array([0.4, -0.2, 0.3, 0.1])
+    for _ in range(300):
+        batch.step(command, np.full(4, 2))
+        for i, sim in enumerate(alone):
+            sim.step(command[i : i + 1], np.array([2]))
+    for i, sim in enumerate(alone):
+        np.testing.assert_array_equal(batch.state[i], sim.state[0])
+        np.testing.assert_array_equal(batch.stiffness[i], sim.stiffness[0])
+    assert batch.true_params == plants
+    assert not np.array_equal(batch.state[0], batch.state[1])  # the plants do differ
+
+
+def test_a_rows_plant_may_differ_only_in_its_table_fields():
+    with pytest.raises(ValueError, match="plants\\[1\\].gear_ratio .*motor_inertia"):
+        other = PAPER.replace(gear_ratio=50.0)
+        Simulator(PAPER, NonIdealities.ideal(), DT, num_envs=2, plants=[PAPER, other])
+    with pytest.raises(ValueError, match="plants has 1 entries, but num_envs is 2"):
+        Simulator(PAPER, NonIdealities.ideal(), DT, num_envs=2, plants=[PAPER])
+    randomizing = NonIdealities.realistic(param_randomization=0.3)
+    with pytest.raises(ValueError, match="param_randomization"):
+        Simulator(PAPER, randomizing, DT, num_envs=1, plants=[PAPER])
+
+
 def test_out_of_range_level_request_raises_before_any_joint_moves():
     sim, _ = make_sim(n=3)
     sim.state[:, 0] = 1e-4

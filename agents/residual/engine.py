@@ -108,8 +108,10 @@ class ResidualEngine:
         seeds: optional fixed seeds: with ``fixed_seeds`` every :meth:`reset` reseeds row i with
             ``seeds[i]`` (a fixed validation suite), else only the first reset does.
         plant: the parameters of the simulated joints, when they differ from the task's (a
-            model-mismatch case of the validator); the base controller and the agent's
-            features keep the task's parameters, the model the controller knows
+            model-mismatch case of the validator), one for every row or a sequence of N, one
+            per row (``None`` entries: the task's; :class:`dvsa_gym.task.Task`'s ``plants``, so
+            that mismatch cases share a batch with nominal ones); the base controller and the
+            agent's features keep the task's parameters, the model the controller knows
             (:attr:`params`), as the evaluator's mismatch cases do.
         reward_baseline: pay the agent its reward less the base controller's alone on the same
             scenario, plant and noise (Eq. RL10, :class:`agents.residual.baseline.BaseShadow`):
@@ -125,7 +127,7 @@ class ResidualEngine:
         num_envs: int,
         seeds: Sequence[int] | None = None,
         fixed_seeds: bool = False,
-        plant: DVSAParams | None = None,
+        plant: DVSAParams | Sequence[DVSAParams | None] | None = None,
         reward_baseline: bool = False,
     ) -> None:
         if not isinstance(reward_baseline, bool):
@@ -137,9 +139,16 @@ class ResidualEngine:
         task_config = config.task_config()
         self.params = task_config.resolved_params()
         """The parameters the base controller and the features know (the task's)."""
-        if plant is not None:
+        plants = None
+        if isinstance(plant, DVSAParams):
             task_config = dataclasses.replace(task_config, params=plant)
-        self.task = Task(task_config, num_envs)
+        elif plant is not None:
+            if reward_baseline:
+                raise ValueError("reward_baseline needs one plant for every row, not one per row")
+            plants = [self.params if p is None else p for p in plant]
+            if all(p == self.params for p in plants):
+                plants = None
+        self.task = Task(task_config, num_envs, plants=plants)
         self.layout = self.task.layout
         self.base = (
             None

@@ -161,28 +161,40 @@ class FamilyValidator:
         cases = tuple(validation() if cases is None else cases)
         if not cases:
             raise ValueError("FamilyValidator needs at least one case")
-        groups: dict[tuple[str, float, DVSAParams], list[tuple[str, str, int]]] = {}
+        # One engine per (sensor preset, duration): short episodes do not wait for long, and a
+        # mismatch case's plant is a row's own (Task's ``plants``), since one engine's cost per
+        # period hardly depends on its rows. The scores are reported in the order of one group
+        # per (preset, duration, plant), the order of the reference files written before.
+        groups: dict[tuple[str, float], list[tuple[str, str, int, DVSAParams | None]]] = {}
+        order: dict[tuple[str, float, DVSAParams], list[tuple[int, int]]] = {}
         for case in cases:
             if not isinstance(case.nonidealities, str):
                 raise ValueError(f"validation case {case.name!r} needs a non-ideality preset name")
-            duration = resolve_scenario(case).duration  # short episodes do not wait for long
-            rows = groups.setdefault((case.nonidealities, duration, case.plant), [])
-            rows += [(case.family, case.scenario, seed) for seed in case.seeds]
+            duration = resolve_scenario(case).duration
+            key = (case.nonidealities, duration)
+            rows = groups.setdefault(key, [])
+            mismatch = None if case.plant == NOMINAL else case.plant  # the controller keeps NOMINAL
+            places = order.setdefault((*key, case.plant), [])
+            for seed in case.seeds:
+                places.append((list(groups).index(key), len(rows)))
+                rows.append((case.family, case.scenario, seed, mismatch))
         self.config = config
         self.cases = cases
         self.overshoot = overshoot
         self.families = self.families_of(cases)
+        self._order = [place for places in order.values() for place in places]
+        """(engine, row) of every score, in the reported order."""
         self._groups = []
-        for (nonidealities, _, plant), rows in groups.items():
+        for (nonidealities, _), rows in groups.items():
             task = dataclasses.replace(
                 config,
-                scenario=tuple(scenario for _, scenario, _ in rows),
+                scenario=tuple(scenario for _, scenario, _, _ in rows),
                 nonidealities=nonidealities,
             )
-            seeds = [seed for _, _, seed in rows]
-            mismatch = None if plant == NOMINAL else plant  # the controller keeps NOMINAL
-            engine = ResidualEngine(task, len(rows), seeds=seeds, fixed_seeds=True, plant=mismatch)
-            self._groups.append((engine, np.array([family for family, _, _ in rows])))
+            seeds = [seed for _, _, seed, _ in rows]
+            plants = [plant for _, _, _, plant in rows]
+            engine = ResidualEngine(task, len(rows), seeds=seeds, fixed_seeds=True, plant=plants)
+            self._groups.append((engine, np.array([family for family, _, _, _ in rows])))
 
     @staticmethod
     def families_of(cases: Sequence[EvalCase]) -> tuple[str, ...]:
@@ -193,13 +205,14 @@ class FamilyValidator:
         """Every case once with ``actor`` choosing the residual (a zero actor gives the base)."""
         iae: dict[str, list[float]] = {family: [] for family in self.families}
         refused = terminated = 0
-        overshoots: list[list[float]] | None = [] if self.overshoot else None
-        for engine, families in self._groups:
+        firsts: list[np.ndarray] = []
+        traced: list[list[list[float]]] = []
+        for engine, _ in self._groups:
             n = engine.num_envs
             first = np.full(n, np.nan)
             steps = np.zeros(n, dtype=np.int64)
             obs = engine.reset()
-            trace = StepTrace(engine) if overshoots is not None else None
+            trace = StepTrace(engine) if self.overshoot else None
             engine.recorder = None if trace is None else trace.record
             try:
                 while np.isnan(first).any():
@@ -213,10 +226,12 @@ class FamilyValidator:
                             terminated += int(term[i])
             finally:
                 engine.recorder = None
-            for family, value in zip(families, first, strict=True):
-                iae[str(family)].append(float(value))
+            firsts.append(first)
             if trace is not None:
-                overshoots += trace.step_overshoots(steps)
+                traced.append(trace.step_overshoots(steps))
+        for group, row in self._order:
+            iae[str(self._groups[group][1][row])].append(float(firsts[group][row]))
+        overshoots = [traced[g][row] for g, row in self._order] if self.overshoot else None
         return FamilyScores(
             iae={family: float(np.mean(values)) for family, values in iae.items()},
             episodes={family: len(values) for family, values in iae.items()},
