@@ -883,7 +883,7 @@ def test_family_validator_simulates_a_mismatched_plant_under_the_nominal_control
         assert scores.iae[case.family] == pytest.approx(np.mean(iae), rel=1e-6)
     assert scores.iae["mismatch-40"] != pytest.approx(scores.iae["step"], rel=1e-3)
     validator = FamilyValidator(ResidualConfig(base="arc"), suite)
-    assert len(validator._groups) == 1  # one engine for both plants
+    assert validator.batch_sizes == (2,)  # one engine for both plants
     for case in suite:
         alone = FamilyValidator(ResidualConfig(base="arc"), (case,)).run_base()
         assert alone.iae[case.family] == pytest.approx(scores.iae[case.family], rel=1e-12)

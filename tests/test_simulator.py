@@ -126,8 +126,8 @@ def test_rows_with_plants_of_their_own_step_as_simulators_made_with_those_plants
 
 
 def test_a_rows_plant_may_differ_only_in_its_table_fields():
+    other = PAPER.replace(gear_ratio=50.0)
     with pytest.raises(ValueError, match="plants\\[1\\].gear_ratio .*motor_inertia"):
-        other = PAPER.replace(gear_ratio=50.0)
         Simulator(PAPER, NonIdealities.ideal(), DT, num_envs=2, plants=[PAPER, other])
     with pytest.raises(ValueError, match="plants has 1 entries, but num_envs is 2"):
         Simulator(PAPER, NonIdealities.ideal(), DT, num_envs=2, plants=[PAPER])

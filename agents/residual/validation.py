@@ -196,6 +196,11 @@ class FamilyValidator:
             engine = ResidualEngine(task, len(rows), seeds=seeds, fixed_seeds=True, plant=plants)
             self._groups.append((engine, np.array([family for family, _, _, _ in rows])))
 
+    @property
+    def batch_sizes(self) -> tuple[int, ...]:
+        """The rows of each engine the suite runs on, in the order they are stepped."""
+        return tuple(engine.num_envs for engine, _ in self._groups)
+
     @staticmethod
     def families_of(cases: Sequence[EvalCase]) -> tuple[str, ...]:
         """The families of ``cases``, in order of first appearance."""
