@@ -152,6 +152,15 @@ def test_the_envelope_validation_suite_covers_the_test_families_within_the_envel
                 assert segment.amplitude <= limit + 1e-12, case.name
 
 
+def test_the_envelope_validation_suite_has_each_level_in_every_step_and_ramp_family():
+    # selection must see every stiffness level of the families whose cost depends most on the
+    # level (docs/envelope.md, "The suites": a ramp at level 3 lost where levels 0 and 2 won)
+    envelope = suites.suite("validation-envelope")
+    for family in ("step", "step-reversal", "ramp", "sine"):
+        levels = {resolve_scenario(c).initial_level for c in envelope if c.family == family}
+        assert levels == {0, 1, 2, 3}, family
+
+
 def test_test_suite_has_every_envelope_family_with_ideal_and_realistic_sensors():
     test = suites.suite("test")
     assert [f for f in dict.fromkeys(c.family for c in test)] == list(suites.TEST_FAMILIES)

@@ -83,6 +83,42 @@ def scenarios() -> tuple[tuple[str, Scenario], ...]:
                 initial_level=0,
             ),
         ),
+        (
+            "step-reversal",
+            _scenario(
+                "val-reversal-1",
+                [step(0.0, -1.5), step(0.5, 3.0)],
+                "-1.5 Nm, then a reversal to +3 Nm at level 1.",
+                initial_level=1,
+            ),
+        ),
+        (
+            "step-reversal",
+            _scenario(
+                "val-reversal-2",
+                [step(0.0, 2.5), step(0.5, -1.5)],
+                "+2.5 Nm, then a reversal to -1.5 Nm at level 2.",
+                initial_level=2,
+            ),
+        ),
+        (
+            "ramp",
+            _scenario(
+                "val-ramp-1",
+                [ramp(0.0, -2.0, 0.4), ramp(0.6, 1.5, 0.3)],
+                "Ramp to -2 Nm in 0.4 s, hold, ramp to 1.5 Nm in 0.3 s, at level 1.",
+                initial_level=1,
+            ),
+        ),
+        (
+            "ramp",
+            _scenario(
+                "val-ramp-3",
+                [ramp(0.0, 3.5, 0.5), ramp(0.7, 0.5, 0.2)],
+                "Ramp to 3.5 Nm in 0.5 s, hold, ramp back to 0.5 Nm in 0.2 s, at level 3.",
+                initial_level=3,
+            ),
+        ),
     ]
     out += level_sines("val", SINES, DURATION)
     out += level_chirps("val", CHIRPS, DURATION)
