@@ -4,6 +4,9 @@ and no case."""
 
 from __future__ import annotations
 
+import importlib.util
+from pathlib import Path
+
 import numpy as np
 import pytest
 
@@ -159,6 +162,20 @@ def test_the_envelope_validation_suite_has_each_level_in_every_step_and_ramp_fam
     for family in ("step", "step-reversal", "ramp", "sine"):
         levels = {resolve_scenario(c).initial_level for c in envelope if c.family == family}
         assert levels == {0, 1, 2, 3}, family
+
+
+def test_the_level_probe_draws_every_level_of_both_kinds_on_seeds_no_suite_uses():
+    path = Path(__file__).resolve().parents[1] / "benchmarks" / "level_probe.py"
+    spec = importlib.util.spec_from_file_location("level_probe", path)
+    probe = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(probe)
+    cases = probe.probe_cases(4242)
+    kinds_levels = {(c.family, resolve_scenario(c).initial_level) for c in cases}
+    assert kinds_levels == {(k, level) for k in probe.KINDS for level in range(NUM_LEVELS)}
+    used = {s for name in suites.suite_names() for c in suites.suite(name) for s in c.seeds}
+    assert not used & set(probe.NOISE_SEEDS)
+    assert [c.scenario for c in probe.probe_cases(4242)] == [c.scenario for c in cases]
+    assert [c.scenario for c in probe.probe_cases(4343)] != [c.scenario for c in cases]
 
 
 def test_test_suite_has_every_envelope_family_with_ideal_and_realistic_sensors():
