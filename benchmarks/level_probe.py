@@ -15,6 +15,10 @@ For each level 0-3, ``--per-level`` (default 4) cases of each kind, 1 s long, dr
 - ``step-reversal``: a step to a (|a| uniform in [0.5, 4] Nm, either sign) at 0, then to b of
   the other sign (|b| uniform in [0.5, 4] Nm) at 0.5 s.
 
+``--trace CASE [CASE ...]`` instead prints, for the named cases (first noise seed), the mean |e|
+and the mean e [mNm] of ``arc`` and of each model in time windows, and the mean difference of
+their motor commands u [mNm]: where a model loses, whether it is a bias or a zero-mean chatter.
+
 Every case runs with realistic sensors on noise seeds 5000 and 5001 (no suite uses 5000-5999).
 Printed per model: for each (kind, level), the mean over its cases of IAE(model) / IAE(arc)
 (each case's IAE the mean of its two episodes), and the per-case ratios. ``--json`` writes the
@@ -100,18 +104,54 @@ def probe(models: list[str], draw_seed: int, per_level: int = 4) -> dict[str, ob
     return out
 
 
+TRACE_WINDOWS = ((0.0, 0.05), (0.05, 0.2), (0.2, 0.4), (0.4, 0.6), (0.6, 0.8), (0.8, 1.0))
+"""Time windows [s] of ``--trace``."""
+
+
+def trace(models: list[str], draw_seed: int, names: list[str], per_level: int = 4) -> None:
+    """Print the ``--trace`` table (module docstring) of the probe cases ``names``."""
+    every = {c.name: c for c in probe_cases(draw_seed, per_level)}
+    unknown = [n for n in names if n not in every]
+    if unknown:
+        raise ValueError(f"--trace: unknown case(s) {unknown}; choose from {sorted(every)}")
+    cases = [every[n] for n in names]
+    labels = [f"model-{i}" for i in range(len(models))]
+    policies = load_policies([("arc", "arc"), *zip(labels, models, strict=True)])
+    _, traces, _ = evaluate(policies, cases, show_progress=False, keep={n: n for n in names})
+    for case in cases:
+        print(f"{case.name}: {case.scenario.description}")
+        base = traces[case.name]["arc"]
+        for label, model in zip(labels, models, strict=True):
+            ours = traces[case.name][label]
+            print(f"  {model}")
+            for lo, hi in TRACE_WINDOWS:
+                m = (base.time >= lo) & (base.time < hi)
+                e_base = (base.torque - base.torque_ref)[m] * 1e3
+                e_ours = (ours.torque - ours.torque_ref)[m] * 1e3
+                du = (ours.motor_torque - base.motor_torque)[m].mean() * 1e3
+                print(
+                    f"    [{lo:.2f}, {hi:.2f}) s  |e| arc {np.abs(e_base).mean():6.2f}"
+                    f" model {np.abs(e_ours).mean():6.2f}   e arc {e_base.mean():6.2f}"
+                    f" model {e_ours.mean():6.2f}   u - u_arc {du:6.2f} mNm"
+                )
+
+
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     parser.add_argument("models", nargs="+", help="model folders or files (train.py's out)")
     parser.add_argument("--draw-seed", type=int, default=4242, help="seed of the cases' draw")
     parser.add_argument("--per-level", type=int, default=4, help="cases per kind and level")
     parser.add_argument("--json", metavar="PATH", help="also write the numbers as JSON")
+    parser.add_argument("--trace", nargs="+", metavar="CASE", help="time windows of these cases")
     args = parser.parse_args()
     if args.per_level < 1:
         parser.error(f"--per-level must be >= 1, got {args.per_level}")
     import torch
 
     torch.set_num_threads(1)
+    if args.trace:
+        trace(args.models, args.draw_seed, args.trace, args.per_level)
+        return
     result = probe(args.models, args.draw_seed, args.per_level)
     for model, data in result["models"].items():
         print(f"{model} (draw seed {args.draw_seed}): mean {data['mean']:.3f} over every case")
