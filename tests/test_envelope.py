@@ -155,7 +155,7 @@ def test_the_envelope_validation_suite_covers_the_test_families_within_the_envel
                 assert segment.amplitude <= limit + 1e-12, case.name
 
 
-def test_the_envelope_validation_suite_has_each_level_in_every_step_and_ramp_family():
+def test_the_envelope_validation_suite_has_every_level_in_step_reversal_ramp_and_sine():
     # selection must see every stiffness level of the families whose cost depends most on the
     # level (docs/envelope.md, "The suites": a ramp at level 3 lost where levels 0 and 2 won)
     envelope = suites.suite("validation-envelope")
