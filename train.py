@@ -36,7 +36,7 @@ import sys
 from pathlib import Path
 from typing import Any
 
-from agents.residual.config import BASES
+from agents.residual.config import BASES, HOLD_CHANGE_ANCHORS
 from agents.residual.run import build_model, residual_config, run
 from agents.residual.validation import check_mean_target, check_overshoot_margin
 from dvsa_gym.scenarios import GENERATORS as SCENARIO_GENERATORS
@@ -65,6 +65,7 @@ DEFAULTS: dict[str, Any] = {
     "hold_rate_limit": None,
     "hold_rate_limit_per_nm": 1e-4,
     "hold_change_limit_per_nm": 2e-3,
+    "hold_change_anchor": "value",
     "observe_applied": True,
     "observe_noise": False,
     "observe_estimates": False,
@@ -278,6 +279,14 @@ def parse_args(argv: list[str] | None = None) -> dict[str, Any]:
         help="for 50 ms after a move of h Nm ends, the applied residual stays within C h of its "
         "value when the hold began, Eq. RL8; 'off' turns it off (default "
         f"{DEFAULTS['hold_change_limit_per_nm']}; off with --base none)",
+    )
+    add(
+        "--hold-change-anchor",
+        choices=list(HOLD_CHANGE_ANCHORS),
+        help="where Eq. RL8's band is centred when a hold begins: the applied residual then "
+        "('value'), 0 ('zero'), or 0 where the move takes the reference through 0 Nm and the "
+        "applied residual otherwise ('zero-on-reversal'), Eq. RL8' (default "
+        f"{DEFAULTS['hold_change_anchor']})",
     )
     add(
         "--observe-applied",

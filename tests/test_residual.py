@@ -405,9 +405,7 @@ def test_hold_change_limit_bounds_the_residual_for_its_window_after_a_move_then_
     leaves that band in some period."""
     from agents.residual.config import HOLD_CHANGE_WINDOW
 
-    config = ResidualConfig(
-        base="arc", scenario="random-envelope", hold_change_limit_per_nm=4e-3
-    )
+    config = ResidualConfig(base="arc", scenario="random-envelope", hold_change_limit_per_nm=4e-3)
     window = round(HOLD_CHANGE_WINDOW / config.control_period)
     engine = ResidualEngine(config, 4, seeds=[0, 1, 2, 3])
     engine.reset()
@@ -429,6 +427,40 @@ def test_hold_change_limit_bounds_the_residual_for_its_window_after_a_move_then_
         beyond += np.count_nonzero(held & (periods >= window) & (offset > band))
         was_held = held.copy()
     assert bounded > 0 and beyond > 0
+
+
+def test_hold_change_anchor_recentres_eq_rl8_band_at_zero_where_the_reference_reverses():
+    """Eq. (RL8'): with ``hold_change_anchor`` 'zero-on-reversal', a hold that a move through
+    0 Nm began (+1 -> -1 Nm, h = 2) bounds a_applied within C h of 0 instead of the hold value
+    of the operating point before; a move that keeps the sign (+1 -> +2 Nm) keeps the band
+    around a_applied as with 'value'; 'zero' recentres both. A bad name is refused."""
+    from agents.residual.shaping import AppliedResidual
+    from dvsa_gym.observation import ObservationLayout
+
+    layout = ObservationLayout()
+    action = np.array([0.05, 0.05])
+    held_value = {}
+    for anchor in ("value", "zero-on-reversal", "zero"):
+        config = ResidualConfig(
+            base="arc", hold_change_limit_per_nm=2e-3, hold_change_anchor=anchor
+        )
+        applied = AppliedResidual(config, 2, layout)
+        obs = np.zeros((2, layout.size))
+        obs[:, layout.torque_ref] = 1.0
+        for _ in range(10):
+            applied(action, None, obs)
+        obs[:, layout.torque_ref] = [-1.0, 2.0]  # row 0 reverses, row 1 keeps its sign
+        applied(action, None, obs)  # the step's own period
+        held_value[anchor] = applied(action, None, obs).copy()  # the hold's first period
+        assert applied.held.all()
+    bands = 2e-3 * np.array([2.0, 1.0])
+    np.testing.assert_allclose(held_value["value"], action)
+    np.testing.assert_allclose(held_value["zero-on-reversal"], [bands[0], action[1]])
+    np.testing.assert_allclose(held_value["zero"], bands)
+    assert ResidualConfig(hold_change_anchor="zero").env_signature()["hold_change_anchor"] == "zero"
+    assert "hold_change_anchor" not in ResidualConfig().env_signature()
+    with pytest.raises(ValueError, match="hold_change_anchor must be one of"):
+        ResidualConfig(hold_change_anchor="previous")
 
 
 def test_bad_residual_config_names_the_field():
@@ -1259,8 +1291,14 @@ def test_train_defaults_are_the_adopted_recipe_and_pure_rl_drops_its_shapers():
     assert asked["hold_rate_limit_per_nm"] == 2e-4
     assert asked["selection_overshoot_margin"] == 1.0
     off = train.parse_args(
-        ["--hold-rate-limit-per-nm", "off", "--hold-change-limit-per-nm", "off",
-         "--selection-overshoot-margin", "off"]
+        [
+            "--hold-rate-limit-per-nm",
+            "off",
+            "--hold-change-limit-per-nm",
+            "off",
+            "--selection-overshoot-margin",
+            "off",
+        ]
     )
     assert off["hold_rate_limit_per_nm"] is None and off["selection_overshoot_margin"] is None
     assert off["hold_change_limit_per_nm"] is None

@@ -30,6 +30,7 @@ def yardstick_base(base: str) -> str:
     or :data:`YARDSTICK_FOR_PURE_RL` for pure RL."""
     return YARDSTICK_FOR_PURE_RL if base == "none" else base
 
+
 ESTIMATING_BASE = "arc"
 """The base controller whose adapted estimates ``observe_estimates`` shows (Eq. RL12)."""
 
@@ -37,6 +38,9 @@ HOLD_CHANGE_WINDOW = 0.05
 """T_c [s] of Eq. (RL8): how long after a move ends a_applied's change is bounded (the 10-50 ms
 after a move where the rate-limited residual slews and costs steps 1.5x `arc`'s error;
 docs/residual.md)."""
+
+HOLD_CHANGE_ANCHORS = ("value", "zero", "zero-on-reversal")
+"""Centres of Eq. (RL8)'s band (``ResidualConfig.hold_change_anchor``; docs/residual.md)."""
 
 CONFIG_FILE = "config.json"
 MODEL_FILE = "model.zip"
@@ -57,6 +61,7 @@ FIELDS_ADDED_LATER: dict[str, Any] = {
     "observe_estimates": False,
     "observe_history": False,
     "bumpless_start": False,
+    "hold_change_anchor": "value",
 }
 """Fields of :class:`ResidualConfig` added after model files were written, with the value that
 such files had in effect: a task record leaves a field out at that value
@@ -74,6 +79,7 @@ OPTIONAL_SIGNATURE_FIELDS = (
     "observe_estimates",
     "observe_history",
     "bumpless_start",
+    "hold_change_anchor",
 )
 """Fields added later that change what an action does or what an observation entry means: in
 the signature when not at their earlier value."""
@@ -117,6 +123,11 @@ class ResidualConfig:
         hold_change_limit_per_nm: C [1/Nm], Eq. (RL8): for :data:`HOLD_CHANGE_WINDOW` s after
             a move of height h ends, a_applied stays within C h of its value when the hold
             began; None = off, the default.
+        hold_change_anchor: where Eq. (RL8)'s band is centred when a hold begins: ``value``
+            (a_applied then, the default), ``zero`` (0, Eq. RL8′: the hold value of the
+            operating point before the move is not carried into the new one), or
+            ``zero-on-reversal`` (0 where the move takes the reference through zero, a_applied
+            otherwise).
         observe_applied: entry 17 of Eq. (RL2) is a_applied of the last control period (what
             the shapers let through) instead of the agent's last action; off by default.
         observe_noise: the observation ends with the noise estimate of Eq. (RL9), the sensor
@@ -166,6 +177,7 @@ class ResidualConfig:
     observe_estimates: bool = False
     observe_history: bool = False
     bumpless_start: bool = False
+    hold_change_anchor: str = "value"
     residual_penalty: float = 0.0
     overshoot_penalty: float = 0.0
     switch_gate: bool = False
@@ -193,6 +205,11 @@ class ResidualConfig:
             )
         if not isinstance(self.bumpless_start, bool):
             raise ValueError(f"bumpless_start must be True or False, got {self.bumpless_start!r}")
+        if self.hold_change_anchor not in HOLD_CHANGE_ANCHORS:
+            raise ValueError(
+                f"hold_change_anchor must be one of {list(HOLD_CHANGE_ANCHORS)}, "
+                f"got {self.hold_change_anchor!r}"
+            )
         if not isinstance(self.observe_history, bool):
             raise ValueError(f"observe_history must be True or False, got {self.observe_history!r}")
         if self.observe_estimates and self.base != ESTIMATING_BASE:

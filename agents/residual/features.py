@@ -69,8 +69,7 @@ NOISE_GAIN = sum(c * c for c in NOISE_TAPS)
 
 
 ESTIMATE_FEATURES = tuple(
-    f"arc estimate {name}: (estimate - initial) / range, Eq. (RL12)"
-    for name in ESTIMATES
+    f"arc estimate {name}: (estimate - initial) / range, Eq. (RL12)" for name in ESTIMATES
 )
 """The last entries, present only with ``observe_estimates``: ``arc``'s adapted vartheta^
 (:data:`agents.classical.arc.ESTIMATES`, in that order) relative to its start, per unit of its

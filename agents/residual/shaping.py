@@ -124,9 +124,7 @@ class AppliedResidual:
             reset_rows(self._change_state, self._fresh_change_state, mask)
             self.started[mask] = False
 
-    def __call__(
-        self, action: np.ndarray, base: Any, obs: np.ndarray | None = None
-    ) -> np.ndarray:
+    def __call__(self, action: np.ndarray, base: Any, obs: np.ndarray | None = None) -> np.ndarray:
         """a_applied for this control period, given the agent's held ``action`` (N,) and, for
         the shapers that follow the reference's moves (the guard, the hold rate limit, the hold
         scales' tracker), the env observation ``obs`` (N, size) the base acted on."""
@@ -157,7 +155,15 @@ class AppliedResidual:
         if cfg.hold_change_limit_per_nm is not None:  # Eq. (RL8)
             change = self._change_state
             start = self.held & ~change["was_held"]
-            change["anchor"] = np.where(start, self.value, change["anchor"])
+            anchor = self.value
+            if cfg.hold_change_anchor != "value":  # Eq. (RL8')
+                recentre = start
+                if cfg.hold_change_anchor == "zero-on-reversal":
+                    moves = self.moves
+                    before = moves["held_ref"] - moves["sign"] * moves["height"]
+                    recentre = start & (before * moves["held_ref"] < 0.0)
+                anchor = np.where(recentre, 0.0, self.value)
+            change["anchor"] = np.where(start, anchor, change["anchor"])
             change["periods"] = np.where(start, 0, change["periods"] + 1)
             change["was_held"] = self.held.copy()
             bound = cfg.hold_change_limit_per_nm * self.moves["height"]
