@@ -43,7 +43,7 @@ PARAM_RANGES: dict[str, tuple[float, float, bool]] = {
     "env_damping_ratio": (0.0, 1000.0, False),  # -; paper 5
     "env_stiffness": (0.0, 1e9, False),  # Nm/rad; paper 200 (1e9: a rigid wall)
     "motor_torque_limit": (0.0, 100.0, True),  # Nm; ours 0.5
-    "motor_no_load_speed": (1.0, 1e5, False),  # rad/s; ours 600 (slope tau_max / w_0 <= 100 Nm s/rad)
+    "motor_no_load_speed": (1.0, 1e5, False),  # rad/s; ours 600 (tau_max / w_0 <= 100 Nm s/rad)
     "deflection_limit": (0.0, math.pi / 2, True),  # rad; paper 11.46 deg
     "joint_torque_limit": (0.0, 1e5, True),  # Nm; ours 41.4 (docs/model.md)
     "switch_duration": (1e-3, 10.0, False),  # s; paper 0.1
