@@ -14,6 +14,13 @@ excess, and the model Eq. (RL5″) keeps. ``DIR/seed-<s>/reselected.json`` gets 
 ``validation_reference.json`` holds other families), ``--validation-reference FILE`` names where
 the classical scores on today's suite are read from or written to.
 
+    python benchmarks/reselect.py models/seeds-rerun --deploy-hold-change-anchor zero-on-reversal
+
+scores the validated models with Eq. RL8's band centred so at inference (docs/residual.md,
+"Deployment"); the logged S is then the one as trained, so ``|S - logged S|`` is what the anchor
+changes, and the result goes to ``reselected-deploy-<anchor>.json``. ``--export`` with the same
+flag exports those models with ``deploy`` in their config.json.
+
     python benchmarks/reselect.py models/seeds-applied-8m --export models/seeds-reselected-8m \
         --score test
 
@@ -40,7 +47,7 @@ sys.path.insert(0, str(ROOT))
 
 from agents.classical import CONTROLLER_NAMES  # noqa: E402
 from agents.evaluation.suites import suite  # noqa: E402
-from agents.residual.config import load_config  # noqa: E402
+from agents.residual.config import HOLD_CHANGE_ANCHORS, deployed, load_config  # noqa: E402
 from agents.residual.modelfile import load_model_file, read_record  # noqa: E402
 from agents.residual.policy import model_actor  # noqa: E402
 from agents.residual.run import validation_suite_of  # noqa: E402
@@ -57,12 +64,23 @@ from agents.residual.validation import (  # noqa: E402
 from dvsa_gym.files import write_json  # noqa: E402
 
 
-def reselect_seed(folder: Path, margin: float, mean_target: float, reference: Path | None):
-    """Every validated model of one run folder, scored and ranked by Eq. (RL5″)."""
+def result_file(folder: Path, deploy: dict | None) -> Path:
+    """Where a seed's re-selection is written: ``reselected.json``, or with a deploy override
+    ``reselected-deploy-<value>.json``."""
+    if not deploy:
+        return folder / "reselected.json"
+    return folder / f"reselected-deploy-{'-'.join(str(v) for v in deploy.values())}.json"
+
+
+def reselect_seed(
+    folder: Path, margin: float, mean_target: float, reference: Path | None, deploy: dict | None
+):
+    """Every validated model of one run folder, scored and ranked by Eq. (RL5″), with the
+    inference-only fields of ``deploy`` (docs/residual.md, "Deployment") if given."""
     data = load_config(folder)
     config, options = data["config"], data.get("options", {})
     cases = suite(validation_suite_of(options))
-    validator = FamilyValidator(config, cases, overshoot=True)
+    validator = FamilyValidator(deployed(config, deploy, "--deploy-*"), cases, overshoot=True)
     classical = classical_scores(
         config, CONTROLLER_NAMES, None if reference is None else str(reference), cases
     )
@@ -89,15 +107,16 @@ def reselect_seed(folder: Path, margin: float, mean_target: float, reference: Pa
             flush=True,
         )
     kept = min(rows, key=selection_key) if rows else None
-    return {"folder": str(folder), "models": rows, "kept": kept}
+    return {"folder": str(folder), "models": rows, "kept": kept, "deploy": deploy or None}
 
 
-def export_seed(folder: Path, out: Path, command: str) -> Path:
-    """Write the model that ``folder/reselected.json`` keeps as the model folder ``out``."""
+def export_seed(folder: Path, out: Path, command: str, deploy: dict | None) -> Path:
+    """Write the model that ``folder``'s re-selection (:func:`result_file`) keeps as the model
+    folder ``out``, with ``deploy`` as its config.json's ``deploy``."""
     from agents.residual.config import save_config
     from agents.residual.modelfile import describe, file_entry
 
-    result = json.loads((folder / "reselected.json").read_text(encoding="utf-8"))
+    result = json.loads(result_file(folder, deploy).read_text(encoding="utf-8"))
     kept = {k: result["kept"][k] for k in ("decisions", "ratios")}
     kept.update({k: result["kept"][k] for k in ("overshoot_margin_pp", "overshoot_excess_pp")})
     source = folder / "evaluated" / f"{kept['decisions']}.zip"
@@ -111,6 +130,8 @@ def export_seed(folder: Path, out: Path, command: str) -> Path:
         "selection_mean_target": result["mean_target"],
         "selection_overshoot_margin": result["margin_pp"],
     }
+    if deploy:
+        data["deploy"] = dict(deploy)
     data.update(
         files={"model.zip": file_entry(record)},
         model=describe(record),
@@ -150,11 +171,22 @@ def main() -> None:
         "else computed and written there (default DIR/validation_reference.json, the run's "
         "own; give another file when the suite has changed since the run)",
     )
+    parser.add_argument(
+        "--deploy-hold-change-anchor",
+        choices=HOLD_CHANGE_ANCHORS,
+        help="score the models with Eq. RL8's band centred so at inference (config.json's "
+        "deploy; default: as trained)",
+    )
     parser.add_argument("--export", metavar="OUT", help="write the kept models as OUT/seed-<s>")
     parser.add_argument("--score", metavar="SUITE", help="with --export: score them on SUITE")
     args = parser.parse_args()
     if args.score and not args.export:
         parser.error("--score needs --export")
+    deploy = (
+        {"hold_change_anchor": args.deploy_hold_change_anchor}
+        if args.deploy_hold_change_anchor
+        else None
+    )
     import torch
 
     torch.set_num_threads(1)  # small-batch inference; as train.py (README, "Threads")
@@ -168,7 +200,7 @@ def main() -> None:
                 seed = int(folder.name.split("-")[1])
                 if args.seeds and seed not in args.seeds:
                     continue
-                target = export_seed(folder, out / folder.name, command)
+                target = export_seed(folder, out / folder.name, command, deploy)
                 print(f"{target}: {load_config(target)['model']}", flush=True)
                 if args.score:
                     source = json.loads((folder / "result.json").read_text(encoding="utf-8"))
@@ -194,7 +226,7 @@ def main() -> None:
                 parser.error(f"{folder}: no evaluated/*.zip to replay selection on")
             reference = Path(args.validation_reference or run / "validation_reference.json")
             try:
-                result = reselect_seed(folder, args.margin, args.mean_target, reference)
+                result = reselect_seed(folder, args.margin, args.mean_target, reference, deploy)
             except ValueError as error:
                 if "written for other families" not in str(error):
                     raise
@@ -215,7 +247,7 @@ def main() -> None:
                 flush=True,
             )
             result.update(margin_pp=args.margin, mean_target=args.mean_target)
-            write_json(folder / "reselected.json", json.loads(json.dumps(result)))
+            write_json(result_file(folder, deploy), json.loads(json.dumps(result)))
 
 
 if __name__ == "__main__":

@@ -209,6 +209,39 @@ def test_a_model_folder_binds_its_config_to_its_weights(tmp_path, capsys):
         load_policy(same_task)
 
 
+def test_a_model_folder_may_set_only_the_shaper_apart_from_training(tmp_path):
+    """config.json's ``deploy`` sets the inference-only fields (Eq. RL8′'s anchor) over the
+    trained config, with a note; any other field, or a value out of range, is refused with the
+    field named, and so is the same through ``load_policy(deploy=...)``."""
+    trained = load_policy(SHIPPED).config.hold_change_anchor
+    assert trained == "value"
+
+    def reversal(config):
+        config["deploy"] = {"hold_change_anchor": "zero-on-reversal"}
+
+    policy = load_policy(_edited_copy(tmp_path / "a", reversal))
+    assert policy.config.hold_change_anchor == "zero-on-reversal"
+    assert policy.config.base == load_policy(SHIPPED).config.base
+    (note,) = policy.notes
+    assert "deployed with hold_change_anchor = 'zero-on-reversal' (trained with 'value')" in note
+    zero = load_policy(SHIPPED, deploy={"hold_change_anchor": "zero"})
+    assert zero.config.hold_change_anchor == "zero"
+
+    def other_base(config):
+        config["deploy"] = {"base": "gs"}
+
+    with pytest.raises(ValueError, match=r"field deploy\.base cannot be set apart from training"):
+        load_policy(_edited_copy(tmp_path / "b", other_base))
+
+    def unknown_anchor(config):
+        config["deploy"] = {"hold_change_anchor": "middle"}
+
+    with pytest.raises(ValueError, match=r"config\.json: field deploy: hold_change_anchor must be"):
+        load_policy(_edited_copy(tmp_path / "c", unknown_anchor))
+    with pytest.raises(ValueError, match="deploy: hold_change_anchor must be one of"):
+        load_policy(SHIPPED, deploy={"hold_change_anchor": "middle"})
+
+
 def test_resume_with_another_task_is_refused_unless_overridden(tmp_path):
     """Finding 2: ``--resume`` with a task flag that differs from the checkpoint's is refused
     (nothing written) unless --override-config, which is recorded."""

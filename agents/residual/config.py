@@ -42,6 +42,12 @@ docs/residual.md)."""
 HOLD_CHANGE_ANCHORS = ("value", "zero", "zero-on-reversal")
 """Centres of Eq. (RL8)'s band (``ResidualConfig.hold_change_anchor``; docs/residual.md)."""
 
+DEPLOY_FIELDS = ("hold_change_anchor",)
+"""Fields of :class:`ResidualConfig` that a model folder may set for inference apart from
+training (``config.json``'s ``deploy``, :func:`deployed`): they act only in the shaper between the
+network's action and the applied residual (Eq. RL8′), so the network's inputs keep their layout
+and meaning (docs/residual.md, "Deployment")."""
+
 CONFIG_FILE = "config.json"
 MODEL_FILE = "model.zip"
 
@@ -385,6 +391,26 @@ def describe_differences(diffs: list[tuple[str, Any, Any]], left: str, right: st
     parts = [f"{name} is {a!r} in {left}, {b!r} in {right}" for name, a, b in diffs[:3]]
     more = f" (and {len(diffs) - 3} more)" if len(diffs) > 3 else ""
     return "; ".join(parts) + more
+
+
+def deployed(config: ResidualConfig, deploy: Any, where: str) -> ResidualConfig:
+    """``config`` with the inference-only fields of ``deploy`` (a dict of
+    :data:`DEPLOY_FIELDS`; None or empty: ``config`` itself). ValueError names ``where``, the
+    field and what it allows."""
+    if deploy is None:
+        return config
+    if not isinstance(deploy, dict):
+        raise ValueError(f"{where}: field deploy must be an object, got {deploy!r}")
+    for name in deploy:
+        if name not in DEPLOY_FIELDS:
+            raise ValueError(
+                f"{where}: field deploy.{name} cannot be set apart from training; the fields "
+                f"that can are {list(DEPLOY_FIELDS)}"
+            )
+    try:
+        return dataclasses.replace(config, **deploy)
+    except ValueError as error:
+        raise ValueError(f"{where}: field deploy: {error}") from None
 
 
 def save_config(directory: Path, config: ResidualConfig, extra: dict[str, Any]) -> None:

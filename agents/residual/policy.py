@@ -158,7 +158,10 @@ def model_actor(model: Any, deterministic: bool = True) -> Callable[[np.ndarray]
 
 
 def load_policy(
-    path: str | Path, params: DVSAParams | None = None, control_period: float = 1e-4
+    path: str | Path,
+    params: DVSAParams | None = None,
+    control_period: float = 1e-4,
+    deploy: dict[str, Any] | None = None,
 ) -> ResidualPolicy:
     """Load a trained residual model folder (``model.zip`` + ``config.json``) for inference.
 
@@ -171,8 +174,13 @@ def load_policy(
     was trained for another task or env configuration than config.json says (the record's
     ``residual``, ``signature``, ``policy``, ``run_name``) or than the env runs at
     (``control_period``).
+
+    The policy runs with the trained config, except for the inference-only fields
+    (:data:`agents.residual.config.DEPLOY_FIELDS`) that config.json's ``deploy`` sets, and then
+    those of ``deploy`` (docs/residual.md, "Deployment"); ValueError names a field that cannot
+    be set apart from training or a value out of range.
     """
-    from agents.residual.config import describe_differences, differences
+    from agents.residual.config import deployed, describe_differences, differences
     from agents.residual.folder import RUNNING, run_notes
     from agents.residual.modelfile import FORMAT, load_model_file
 
@@ -215,6 +223,17 @@ def load_policy(
             f"model file {str(model_file)!r} is not the model {config_file!r} describes: "
             + describe_differences(diffs, config_file, "the model file")
         )
-    policy = ResidualPolicy(model, config, params if params is not None else DVSAParams())
-    policy.notes = tuple(run_notes(data, model_file.parent))
+    stored = data.get("deploy")
+    deployed(config, stored, config_file)  # the folder's own entry, checked under its name
+    overrides = {**(stored or {}), **(deploy or {})}
+    inference = deployed(config, overrides, "deploy")
+    policy = ResidualPolicy(model, inference, params if params is not None else DVSAParams())
+    notes = run_notes(data, model_file.parent)
+    notes += [
+        f"{model_file}: deployed with {name} = {getattr(inference, name)!r} (trained with "
+        f"{getattr(config, name)!r})"
+        for name in sorted(overrides)
+        if getattr(inference, name) != getattr(config, name)
+    ]
+    policy.notes = tuple(notes)
     return policy
