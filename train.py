@@ -66,6 +66,7 @@ DEFAULTS: dict[str, Any] = {
     "hold_rate_limit_per_nm": 1e-4,
     "hold_change_limit_per_nm": 2e-3,
     "hold_change_anchor": "value",
+    "deploy_hold_change_anchor": None,
     "observe_applied": True,
     "observe_noise": False,
     "observe_estimates": False,
@@ -287,6 +288,14 @@ def parse_args(argv: list[str] | None = None) -> dict[str, Any]:
         "('value'), 0 ('zero'), or 0 where the move takes the reference through 0 Nm and the "
         "applied residual otherwise ('zero-on-reversal'), Eq. RL8' (default "
         f"{DEFAULTS['hold_change_anchor']})",
+    )
+    add(
+        "--deploy-hold-change-anchor",
+        choices=list(HOLD_CHANGE_ANCHORS),
+        help="centre Eq. RL8's band so at inference only (config.json's deploy, docs/residual.md "
+        "'Deployment'): the models are trained with --hold-change-anchor and validated and "
+        "selected as they will run (default "
+        f"{DEFAULTS['deploy_hold_change_anchor'] or 'as trained'})",
     )
     add(
         "--observe-applied",

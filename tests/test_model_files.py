@@ -242,6 +242,39 @@ def test_a_model_folder_may_set_only_the_shaper_apart_from_training(tmp_path):
         load_policy(SHIPPED, deploy={"hold_change_anchor": "middle"})
 
 
+def test_train_deploy_anchor_selects_as_deployed_and_binds_the_model_as_trained(
+    tmp_path, monkeypatch
+):
+    """``--deploy-hold-change-anchor``: the family validator scores the models with that anchor,
+    the model file stays bound to the trained config (``value``), and config.json's ``deploy``
+    makes ``load_policy`` run it with the deploy anchor."""
+    from test_residual import _tiny_suite
+
+    import agents.evaluation.suites as suites
+    from agents.residual import validation
+
+    scored = []
+    original = validation.FamilyValidator.__init__
+
+    def spy(self, config, *args, **kwargs):
+        scored.append(config.hold_change_anchor)
+        original(self, config, *args, **kwargs)
+
+    monkeypatch.setattr(validation.FamilyValidator, "__init__", spy)
+    monkeypatch.setattr(suites, "suite", lambda name: _tiny_suite())
+    out = tmp_path / "model"
+    args = [*TINY[:-2], "--selection", "families", "--base", "drc-i", "--out", str(out)]
+    args += ["--logdir", str(tmp_path / "runs"), "--deploy-hold-change-anchor", "zero"]
+    assert train.main(args) == 0
+    assert "zero" in scored and "value" not in scored
+    config = json.loads((out / "config.json").read_text())
+    assert config["deploy"] == {"hold_change_anchor": "zero"}
+    assert config["residual"]["hold_change_anchor"] == "value"
+    # a task record leaves out a later field at its earlier value (FIELDS_ADDED_LATER)
+    assert read_record(out / "model.zip")["residual"].get("hold_change_anchor", "value") == "value"
+    assert load_policy(out).config.hold_change_anchor == "zero"
+
+
 def test_resume_with_another_task_is_refused_unless_overridden(tmp_path):
     """Finding 2: ``--resume`` with a task flag that differs from the checkpoint's is refused
     (nothing written) unless --override-config, which is recorded."""

@@ -135,6 +135,7 @@ TASK_OPTIONS = (
 """train.py's options that are fields of the :class:`ResidualConfig` (the task)."""
 OPTIONS_BEFORE_THEY_EXISTED = {
     "validation_suite": "validation",
+    "deploy_hold_change_anchor": None,
     "selection_mean_target": 1.0,
     "selection_overshoot_margin": None,
     "reward_baseline": False,
@@ -142,6 +143,13 @@ OPTIONS_BEFORE_THEY_EXISTED = {
 }
 """The value an option had, in effect, in run folders written before it was an option: such a
 folder is read, and resumed, as what it was (its kept model's S was computed on ``validation``)."""
+
+
+def deploy_of(options: dict[str, Any]) -> dict[str, Any] | None:
+    """config.json's ``deploy`` of a run (docs/residual.md, "Deployment"): the inference-only
+    fields that ``--deploy-hold-change-anchor`` sets, or None (the policy runs as trained)."""
+    anchor = options.get("deploy_hold_change_anchor")
+    return None if anchor is None else {"hold_change_anchor": anchor}
 
 
 def validation_suite_of(options: dict[str, Any]) -> str:
@@ -300,6 +308,7 @@ def run(options: dict[str, Any], command: str) -> int:
     from agents.classical import CONTROLLER_NAMES
     from agents.evaluation.suites import suite
     from agents.residual import MODEL_FILE, ResidualVecEnv
+    from agents.residual.config import deployed
     from agents.residual.folder import KILLED, RUNNING, RunFolder, process_record
     from agents.residual.modelfile import (
         FORMAT,
@@ -429,6 +438,7 @@ def run(options: dict[str, Any], command: str) -> int:
             "selected": None if kept is None else kept.get("selected"),
             "overrides": overrides,
             "sessions": sessions,
+            **({"deploy": deploy} if (deploy := deploy_of(options)) else {}),
         },
     )
     if kept is None:
@@ -446,8 +456,10 @@ def run(options: dict[str, Any], command: str) -> int:
         margin = options.get(
             "selection_overshoot_margin", OPTIONS_BEFORE_THEY_EXISTED["selection_overshoot_margin"]
         )
+        # the models are scored as they will run (config.json's deploy) and saved as trained
+        deployed_config = deployed(config, deploy_of(options), "--deploy-hold-change-anchor")
         selection = FamilySelection(
-            FamilyValidator(config, cases, overshoot=margin is not None),
+            FamilyValidator(deployed_config, cases, overshoot=margin is not None),
             out / MODEL_FILE,
             previous_best,
             out / "evaluated",
