@@ -251,9 +251,7 @@ def measure(quick: bool, groups: tuple[str, ...] = GROUPS) -> dict[str, object]:
         cartpole = vector_env_rate("CartPole-v1", LONG_N, iterations)
         ours = vector_env_rate("DVSA-Torque-v0", LONG_N, iterations, **long)
         out["vector_long"] = {"reference": cartpole, "ours": ours, "iterations": iterations}
-        ideal = vector_env_rate(
-            "DVSA-Torque-v0", LONG_N, iterations, nonidealities="ideal", **long
-        )
+        ideal = vector_env_rate("DVSA-Torque-v0", LONG_N, iterations, nonidealities="ideal", **long)
         out["vector_long_ideal"] = {"reference": cartpole, "ours": ideal}
         out["noise"] = {"reference": cartpole, "ours": noise_rate(LONG_N)}
         out["noise_numpy"] = {"reference": cartpole, "ours": noise_rate(LONG_N, compiled=False)}

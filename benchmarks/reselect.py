@@ -21,6 +21,12 @@ scores the validated models with Eq. RL8's band centred so at inference (docs/re
 changes, and the result goes to ``reselected-deploy-<anchor>.json``. ``--export`` with the same
 flag exports those models with ``deploy`` in their config.json.
 
+    python benchmarks/reselect.py models/seeds-deploy --seeds 0 --decisions 5999744
+
+scores only the validated models at those decisions (a check of a few models, not a
+re-selection: "kept" is then the best of those), as trained unless a ``--deploy-*`` flag is
+given; the result goes to ``reselected-at-<decisions>.json``.
+
     python benchmarks/reselect.py models/seeds-applied-8m --export models/seeds-reselected-8m \
         --score test
 
@@ -64,19 +70,28 @@ from agents.residual.validation import (  # noqa: E402
 from dvsa_gym.files import write_json  # noqa: E402
 
 
-def result_file(folder: Path, deploy: dict | None) -> Path:
+def result_file(folder: Path, deploy: dict | None, decisions: list[int] | None = None) -> Path:
     """Where a seed's re-selection is written: ``reselected.json``, or with a deploy override
-    ``reselected-deploy-<value>.json``."""
-    if not deploy:
-        return folder / "reselected.json"
-    return folder / f"reselected-deploy-{'-'.join(str(v) for v in deploy.values())}.json"
+    ``reselected-deploy-<value>.json``; ``-at-<decisions>`` added when only those were scored."""
+    name = "reselected"
+    if deploy:
+        name += "-deploy-" + "-".join(str(v) for v in deploy.values())
+    if decisions:
+        name += "-at-" + "-".join(str(d) for d in decisions)
+    return folder / f"{name}.json"
 
 
 def reselect_seed(
-    folder: Path, margin: float, mean_target: float, reference: Path | None, deploy: dict | None
+    folder: Path,
+    margin: float,
+    mean_target: float,
+    reference: Path | None,
+    deploy: dict | None,
+    decisions: list[int] | None = None,
 ):
-    """Every validated model of one run folder, scored and ranked by Eq. (RL5″), with the
-    inference-only fields of ``deploy`` (docs/residual.md, "Deployment") if given."""
+    """Every validated model of one run folder (or those at ``decisions``), scored and ranked by
+    Eq. (RL5″), with the inference-only fields of ``deploy`` (docs/residual.md, "Deployment") if
+    given. ValueError names a decisions value that has no validated model."""
     data = load_config(folder)
     config, options = data["config"], data.get("options", {})
     cases = suite(validation_suite_of(options))
@@ -85,8 +100,17 @@ def reselect_seed(
         config, CONTROLLER_NAMES, None if reference is None else str(reference), cases
     )
     base = validator.run_base()  # with its step overshoots (a reference file may lack them)
+    files = sorted(folder.glob("evaluated/*.zip"), key=lambda p: int(p.stem))
+    if decisions:
+        missing = sorted(set(decisions) - {int(p.stem) for p in files})
+        if missing:
+            raise ValueError(
+                f"--decisions: {folder} has no validated model at {missing}; it has "
+                f"{[int(p.stem) for p in files]}"
+            )
+        files = [p for p in files if int(p.stem) in decisions]
     rows = []
-    for model_file in sorted(folder.glob("evaluated/*.zip"), key=lambda p: int(p.stem)):
+    for model_file in files:
         scores = validator.run(model_actor(load_model_file(model_file, config).policy))
         ratios = selection_score(scores, base, classical, mean_target)
         logged = (read_record(model_file).get("selected") or {}).get("ratios", {})
@@ -165,6 +189,13 @@ def main() -> None:
     parser.add_argument("--mean-target", type=float, default=0.8, help="m of Eq. RL5′")
     parser.add_argument("--seeds", type=int, nargs="*", help="only these seeds")
     parser.add_argument(
+        "--decisions",
+        type=int,
+        nargs="+",
+        help="score only the validated models at these decisions (a check, not a re-selection; "
+        "not with --export)",
+    )
+    parser.add_argument(
         "--validation-reference",
         metavar="FILE",
         help="the classical controllers' scores on the validation suite: read if it exists, "
@@ -182,6 +213,8 @@ def main() -> None:
     args = parser.parse_args()
     if args.score and not args.export:
         parser.error("--score needs --export")
+    if args.decisions and args.export:
+        parser.error("--decisions scores a few models; --export takes a full re-selection")
     deploy = (
         {"hold_change_anchor": args.deploy_hold_change_anchor}
         if args.deploy_hold_change_anchor
@@ -226,8 +259,12 @@ def main() -> None:
                 parser.error(f"{folder}: no evaluated/*.zip to replay selection on")
             reference = Path(args.validation_reference or run / "validation_reference.json")
             try:
-                result = reselect_seed(folder, args.margin, args.mean_target, reference, deploy)
+                result = reselect_seed(
+                    folder, args.margin, args.mean_target, reference, deploy, args.decisions
+                )
             except ValueError as error:
+                if str(error).startswith("--decisions"):
+                    parser.error(str(error))
                 if "written for other families" not in str(error):
                     raise
                 parser.error(f"{error}; give --validation-reference a new file for this suite")
@@ -247,7 +284,8 @@ def main() -> None:
                 flush=True,
             )
             result.update(margin_pp=args.margin, mean_target=args.mean_target)
-            write_json(result_file(folder, deploy), json.loads(json.dumps(result)))
+            result_path = result_file(folder, deploy, args.decisions)
+            write_json(result_path, json.loads(json.dumps(result)))
 
 
 if __name__ == "__main__":

@@ -264,7 +264,9 @@ def test_windows_sampled_a_chunk_ahead_equal_windows_sampled_whole(monkeypatch, 
         monkeypatch.setattr(task_module, "FILL_CHUNK", fill_chunk)
         monkeypatch.setattr(task_module, "FILL_ELEMENTS", 0)  # the chunk, whatever N
         env = gym.make_vec(
-            "DVSA-Torque-v0", num_envs=16, vectorization_mode="vector_entry_point",
+            "DVSA-Torque-v0",
+            num_envs=16,
+            vectorization_mode="vector_entry_point",
             random_duration=0.02,
         )
         assert env.unwrapped.task._chunk == max(2, fill_chunk)  # the patch took effect

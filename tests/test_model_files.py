@@ -275,6 +275,55 @@ def test_train_deploy_anchor_selects_as_deployed_and_binds_the_model_as_trained(
     assert load_policy(out).config.hold_change_anchor == "zero"
 
 
+def test_reselect_scores_a_deploy_runs_models_as_trained_at_the_decisions_named(
+    tmp_path, monkeypatch
+):
+    """``benchmarks/reselect.py --decisions``: the validated models of a run trained with
+    ``--deploy-hold-change-anchor`` are scored as trained (``value``) unless a ``--deploy-*`` flag
+    is given, only at the decisions named; a decisions value with no model is refused by name."""
+    from test_residual import _tiny_suite
+
+    import agents.evaluation.suites as suites
+    from agents.residual import validation
+
+    sys.path.insert(0, str(ROOT / "benchmarks"))
+    import reselect
+
+    scored = []
+    original = validation.FamilyValidator.__init__
+
+    def spy(self, config, *args, **kwargs):
+        scored.append(config.hold_change_anchor)
+        original(self, config, *args, **kwargs)
+
+    monkeypatch.setattr(validation.FamilyValidator, "__init__", spy)
+    monkeypatch.setattr(suites, "suite", lambda name: _tiny_suite())
+    monkeypatch.setattr(reselect, "suite", lambda name: _tiny_suite())
+    out = tmp_path / "seed-0"
+    args = [*TINY[:-2], "--selection", "families", "--base", "drc-i", "--out", str(out)]
+    args += ["--logdir", str(tmp_path / "runs"), "--deploy-hold-change-anchor", "zero"]
+    assert train.main(args) == 0
+    validated = sorted(int(p.stem) for p in (out / "evaluated").glob("*.zip"))
+    assert validated
+    scored.clear()
+    result = reselect.reselect_seed(out, 1.0, 0.8, None, None, validated[-1:])
+    assert set(scored) == {"value"}
+    assert [m["decisions"] for m in result["models"]] == validated[-1:]
+    assert reselect.result_file(out, None, validated[-1:]).name == (
+        f"reselected-at-{validated[-1]}.json"
+    )
+    scored.clear()
+    deployed = reselect.reselect_seed(
+        out, 1.0, 0.8, None, {"hold_change_anchor": "zero"}, validated[-1:]
+    )
+    assert "zero" in scored
+    assert deployed["models"][0]["ratios"]["worst"] == pytest.approx(
+        read_record(out / "evaluated" / f"{validated[-1]}.zip")["selected"]["ratios"]["worst"]
+    )
+    with pytest.raises(ValueError, match=r"--decisions: .* no validated model at \[1\]"):
+        reselect.reselect_seed(out, 1.0, 0.8, None, None, [1])
+
+
 def test_resume_with_another_task_is_refused_unless_overridden(tmp_path):
     """Finding 2: ``--resume`` with a task flag that differs from the checkpoint's is refused
     (nothing written) unless --override-config, which is recorded."""
