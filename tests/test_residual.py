@@ -507,7 +507,9 @@ def test_train_writes_model_config_and_tensorboard_logs(tmp_path):
     assert train.main([*TINY, "--base", "none", "--out", str(out), "--logdir", str(logs)]) == 0
     config = json.loads((out / "config.json").read_text())
     assert config["status"] == "finished" and config["num_timesteps"] >= 256
-    assert {"numpy", "torch", "stable_baselines3"} <= set(config["versions"])
+    assert {"numpy", "torch", "stable_baselines3", "cpu", "torch_cpu_capability"} <= set(
+        config["versions"]
+    )
     assert list(logs.rglob("events.out.tfevents*"))
     policy = load_policy(out)
     action, _ = policy.predict(np.zeros((3, 13)))

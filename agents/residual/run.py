@@ -145,6 +145,34 @@ OPTIONS_BEFORE_THEY_EXISTED = {
 folder is read, and resumed, as what it was (its kept model's S was computed on ``validation``)."""
 
 
+def machine_record() -> dict[str, str]:
+    """What a run's numbers depend on besides the package versions: the CPU and the instruction
+    set torch's kernels dispatch to (NumPy's BLAS and numba also pick kernels by it), with
+    numba's and SciPy's versions. Training is bit-reproducible on one machine, not across CPUs
+    (README, "Results in brief"), so config.json records them."""
+    import numba
+    import scipy
+    import torch
+
+    cpu = platform.processor() or platform.machine()
+    try:
+        fields = dict(
+            line.split(":", 1)
+            for line in Path("/proc/cpuinfo").read_text().splitlines()
+            if ":" in line
+        )
+        fields = {k.strip(): v.strip() for k, v in fields.items()}
+        cpu = f"{fields['model name']} (family {fields['cpu family']}, model {fields['model']})"
+    except (OSError, KeyError):
+        pass
+    return {
+        "numba": numba.__version__,
+        "scipy": scipy.__version__,
+        "cpu": cpu,
+        "torch_cpu_capability": str(torch.backends.cpu.get_cpu_capability()),
+    }
+
+
 def deploy_of(options: dict[str, Any]) -> dict[str, Any] | None:
     """config.json's ``deploy`` of a run (docs/residual.md, "Deployment"): the inference-only
     fields that ``--deploy-hold-change-anchor`` sets, or None (the policy runs as trained)."""
@@ -427,6 +455,7 @@ def run(options: dict[str, Any], command: str) -> int:
                 "torch": torch.__version__,
                 "gymnasium": gymnasium.__version__,
                 "stable_baselines3": stable_baselines3.__version__,
+                **machine_record(),
             },
             "command": command,
             "status": RUNNING,
