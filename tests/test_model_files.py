@@ -242,12 +242,9 @@ def test_a_model_folder_may_set_only_the_shaper_apart_from_training(tmp_path):
         load_policy(SHIPPED, deploy={"hold_change_anchor": "middle"})
 
 
-def test_train_deploy_anchor_selects_as_deployed_and_binds_the_model_as_trained(
-    tmp_path, monkeypatch
-):
-    """``--deploy-hold-change-anchor``: the family validator scores the models with that anchor,
-    the model file stays bound to the trained config (``value``), and config.json's ``deploy``
-    makes ``load_policy`` run it with the deploy anchor."""
+def _train_tiny_deploy_run(out: Path, logs: Path, monkeypatch) -> list[str]:
+    """A tiny run on the tiny suite with ``--deploy-hold-change-anchor zero``; the list it
+    returns gets the anchor of every family validator built from then on (the test's spy)."""
     from test_residual import _tiny_suite
 
     import agents.evaluation.suites as suites
@@ -262,10 +259,20 @@ def test_train_deploy_anchor_selects_as_deployed_and_binds_the_model_as_trained(
 
     monkeypatch.setattr(validation.FamilyValidator, "__init__", spy)
     monkeypatch.setattr(suites, "suite", lambda name: _tiny_suite())
-    out = tmp_path / "model"
     args = [*TINY[:-2], "--selection", "families", "--base", "drc-i", "--out", str(out)]
-    args += ["--logdir", str(tmp_path / "runs"), "--deploy-hold-change-anchor", "zero"]
+    args += ["--logdir", str(logs), "--deploy-hold-change-anchor", "zero"]
     assert train.main(args) == 0
+    return scored
+
+
+def test_train_deploy_anchor_selects_as_deployed_and_binds_the_model_as_trained(
+    tmp_path, monkeypatch
+):
+    """``--deploy-hold-change-anchor``: the family validator scores the models with that anchor,
+    the model file stays bound to the trained config (``value``), and config.json's ``deploy``
+    makes ``load_policy`` run it with the deploy anchor."""
+    out = tmp_path / "model"
+    scored = _train_tiny_deploy_run(out, tmp_path / "runs", monkeypatch)
     assert "zero" in scored and "value" not in scored
     config = json.loads((out / "config.json").read_text())
     assert config["deploy"] == {"hold_change_anchor": "zero"}
@@ -283,26 +290,12 @@ def test_reselect_scores_a_deploy_runs_models_as_trained_at_the_decisions_named(
     is given, only at the decisions named; a decisions value with no model is refused by name."""
     from test_residual import _tiny_suite
 
-    import agents.evaluation.suites as suites
-    from agents.residual import validation
-
     sys.path.insert(0, str(ROOT / "benchmarks"))
     import reselect
 
-    scored = []
-    original = validation.FamilyValidator.__init__
-
-    def spy(self, config, *args, **kwargs):
-        scored.append(config.hold_change_anchor)
-        original(self, config, *args, **kwargs)
-
-    monkeypatch.setattr(validation.FamilyValidator, "__init__", spy)
-    monkeypatch.setattr(suites, "suite", lambda name: _tiny_suite())
     monkeypatch.setattr(reselect, "suite", lambda name: _tiny_suite())
     out = tmp_path / "seed-0"
-    args = [*TINY[:-2], "--selection", "families", "--base", "drc-i", "--out", str(out)]
-    args += ["--logdir", str(tmp_path / "runs"), "--deploy-hold-change-anchor", "zero"]
-    assert train.main(args) == 0
+    scored = _train_tiny_deploy_run(out, tmp_path / "runs", monkeypatch)
     validated = sorted(int(p.stem) for p in (out / "evaluated").glob("*.zip"))
     assert validated
     scored.clear()
