@@ -21,7 +21,7 @@ scores the validated models with Eq. RL8's band centred so at inference (docs/re
 changes, and the result goes to ``reselected-deploy-<anchor>.json``. ``--export`` with the same
 flag exports those models with ``deploy`` in their config.json.
 
-    python benchmarks/reselect.py models/seeds-deploy --seeds 0 --decisions 5999744
+    python benchmarks/reselect.py models/seeds-deploy --seeds 0 --decisions 5999616
 
 scores only the validated models at those decisions (a check of a few models, not a
 re-selection: "kept" is then the best of those), as trained unless a ``--deploy-*`` flag is
