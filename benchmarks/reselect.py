@@ -56,7 +56,7 @@ from agents.evaluation.suites import suite  # noqa: E402
 from agents.residual.config import HOLD_CHANGE_ANCHORS, deployed, load_config  # noqa: E402
 from agents.residual.modelfile import load_model_file, read_record  # noqa: E402
 from agents.residual.policy import model_actor  # noqa: E402
-from agents.residual.run import validation_suite_of  # noqa: E402
+from agents.residual.run import deploy_of, validation_suite_of  # noqa: E402
 from agents.residual.validation import (  # noqa: E402
     FamilyValidator,
     check_mean_target,
@@ -215,11 +215,7 @@ def main() -> None:
         parser.error("--score needs --export")
     if args.decisions and args.export:
         parser.error("--decisions scores a few models; --export takes a full re-selection")
-    deploy = (
-        {"hold_change_anchor": args.deploy_hold_change_anchor}
-        if args.deploy_hold_change_anchor
-        else None
-    )
+    deploy = deploy_of({"deploy_hold_change_anchor": args.deploy_hold_change_anchor})
     import torch
 
     torch.set_num_threads(1)  # small-batch inference; as train.py (README, "Threads")

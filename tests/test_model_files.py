@@ -8,6 +8,7 @@ from __future__ import annotations
 
 import base64
 import importlib.util
+import io
 import json
 import os
 import shutil
@@ -280,6 +281,26 @@ def test_train_deploy_anchor_selects_as_deployed_and_binds_the_model_as_trained(
     # a task record leaves out a later field at its earlier value (FIELDS_ADDED_LATER)
     assert read_record(out / "model.zip")["residual"].get("hold_change_anchor", "value") == "value"
     assert load_policy(out).config.hold_change_anchor == "zero"
+
+
+def test_the_deploy_anchor_changes_what_is_selected_on_not_what_is_trained(tmp_path, monkeypatch):
+    """``--deploy-hold-change-anchor`` acts only in validation (its own engine and seeds): the
+    same run without it trains the same weights, so a deploy run's models are the defaults'
+    (docs/envelope.md, "Eq. RL8′ at deployment only", one pass)."""
+    import torch
+
+    _train_tiny_deploy_run(tmp_path / "deploy", tmp_path / "runs-deploy", monkeypatch)
+    args = [*TINY[:-2], "--selection", "families", "--base", "drc-i"]
+    args += ["--out", str(tmp_path / "plain"), "--logdir", str(tmp_path / "runs-plain")]
+    assert train.main(args) == 0
+
+    def weights(folder):
+        with zipfile.ZipFile(folder / "final.zip") as archive:
+            return torch.load(io.BytesIO(archive.read("policy.pth")), map_location="cpu")
+
+    deploy, plain = weights(tmp_path / "deploy"), weights(tmp_path / "plain")
+    assert deploy.keys() == plain.keys()
+    assert all(torch.equal(deploy[name], plain[name]) for name in deploy)
 
 
 def test_reselect_scores_a_deploy_runs_models_as_trained_at_the_decisions_named(

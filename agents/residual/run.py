@@ -155,13 +155,10 @@ def machine_record() -> dict[str, str]:
     import torch
 
     cpu = platform.processor() or platform.machine()
-    try:
-        fields = dict(
-            line.split(":", 1)
-            for line in Path("/proc/cpuinfo").read_text().splitlines()
-            if ":" in line
-        )
-        fields = {k.strip(): v.strip() for k, v in fields.items()}
+    try:  # Linux: the first CPU's entry of /proc/cpuinfo
+        first = Path("/proc/cpuinfo").read_text().split("\n\n")[0]
+        pairs = (line.partition(":") for line in first.splitlines())
+        fields = {key.strip(): value.strip() for key, _, value in pairs}
         cpu = f"{fields['model name']} (family {fields['cpu family']}, model {fields['model']})"
     except (OSError, KeyError):
         pass
