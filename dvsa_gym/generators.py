@@ -25,8 +25,10 @@ from collections.abc import Iterable, Iterator, Sequence
 
 import numpy as np
 from llvmlite import ir
-from numba import njit, types
+from numba import njit, prange, types
 from numba.extending import intrinsic
+
+from dvsa_gym import kernels
 
 try:  # NumPy's ziggurat tables, as numba mirrors them (numba.np.random, NumPy's Generator API)
     from numba.np.random._constants import (
@@ -164,6 +166,19 @@ def standard_normal_rows(states, rows, out):
         states[i, 0], states[i, 1] = hi, lo
 
 
+@njit(cache=True, parallel=True)
+def standard_normal_rows_parallel(states, rows, out):
+    """:func:`standard_normal_rows`, its rows shared among numba's threads (each row's stream is
+    its own, so the numbers are the same)."""
+    flat = out.reshape(out.shape[0], -1)
+    for r in prange(rows.shape[0]):
+        i = rows[r]
+        hi, lo, inc_hi, inc_lo = states[i, 0], states[i, 1], states[i, 2], states[i, 3]
+        for k in range(flat.shape[1]):
+            flat[r, k], hi, lo = _standard_normal(hi, lo, inc_hi, inc_lo)
+        states[i, 0], states[i, 1] = hi, lo
+
+
 @njit(cache=True)
 def raw_rows(states, rows, out):
     """``out[r] = Generator_{rows[r]}.bit_generator.random_raw(out.shape[1])`` for every r, on
@@ -283,7 +298,10 @@ class RowGenerators(Sequence):
         if not self.compiled:
             return draw_standard_normal(list(self), rows, out)
         self._load(rows)
-        standard_normal_rows(self.states, rows, out)
+        if rows.shape[0] >= kernels.PARALLEL_MIN_ROWS:
+            standard_normal_rows_parallel(self.states, rows, out)
+        else:
+            standard_normal_rows(self.states, rows, out)
         return out
 
 

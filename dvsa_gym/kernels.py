@@ -44,8 +44,9 @@ from __future__ import annotations
 
 import math
 
+import numba
 import numpy as np
-from numba import njit
+from numba import njit, prange
 from numba.extending import register_jitable
 
 TH_M, W_M, TH_L, W_L = 0, 1, 2, 3
@@ -56,8 +57,18 @@ TRANSPOSE_TILE = 64
 """Tile edge of :func:`transpose_into` (64 x 64 doubles = 32 KiB)."""
 SCHEDULE_TILE = 128
 """Rows per tile in :func:`fill_schedules` (their ~20 schedule columns, 20 KiB, stay in L1)."""
+PARALLEL_MIN_ROWS = 1024
+"""Batches of at least this many rows step, observe and refill on numba's threads (the
+``*_parallel`` kernels, docs/env.md "Threads"): below it a parallel launch (a few µs) costs more
+than it saves. Each row's arithmetic is the same either way, so the numbers are too."""
 SWITCH_DONE_TOLERANCE = 1e-12
 """[s] a switch ends when its elapsed time reaches switch_duration within this rounding slack."""
+
+
+def parallel_tiles(num_rows: int) -> int:
+    """Row tiles of a ``*_parallel`` kernel over ``num_rows`` rows: one per numba thread
+    (``numba.get_num_threads()``, read at each call, so ``numba.set_num_threads`` applies)."""
+    return max(1, min(numba.get_num_threads(), num_rows))
 
 
 # ------------------------------------------------------------------- scalar helpers (per row)
@@ -143,6 +154,47 @@ def advance_joints(
             the simulator a single row).
         joints, tables, constants: the simulator's tuples (module docstring).
     """
+    check_levels(level_request, constants[3])
+    advance_rows(
+        0,
+        motor_command.shape[0],
+        motor_command,
+        level_request,
+        motor_disturbance,
+        load_disturbance,
+        contact_request,
+        set_contact,
+        schedule_row,
+        joints,
+        tables,
+        constants,
+    )
+
+
+@njit(cache=True, error_model="numpy")
+def check_levels(level_request, num_levels):
+    """ValueError unless every level request lies in [0, num_levels) (before any row moves)."""
+    for i in range(level_request.shape[0]):
+        if level_request[i] < 0 or level_request[i] >= num_levels:
+            raise ValueError("level_request holds a level outside [0, num_levels)")
+
+
+@njit(cache=True, error_model="numpy")
+def advance_rows(
+    lo,
+    hi,
+    motor_command,
+    level_request,
+    motor_disturbance,
+    load_disturbance,
+    contact_request,
+    set_contact,
+    schedule_row,
+    joints,
+    tables,
+    constants,
+):
+    """:func:`advance_joints` of the rows lo <= i < hi, whose level requests are checked."""
     (
         state,
         level,
@@ -175,11 +227,7 @@ def advance_joints(
         _,
         _,
     ) = constants
-    for i in range(level_request.shape[0]):
-        if level_request[i] < 0 or level_request[i] >= num_levels:
-            raise ValueError("level_request holds a level outside [0, num_levels)")
-
-    for i in range(motor_command.shape[0]):
+    for i in range(lo, hi):
         if set_contact:
             touching = contact_request[schedule_row, i]
             if touching and not contact[i]:
@@ -250,6 +298,12 @@ def measure_joints(out, columns, joints, noise, tables, constants):
     times the measured z_1 (the controller cannot know the true K). The caller refills used-up
     noise blocks from each row's own Generator first. Returns how many rows used up their block.
     """
+    return measure_rows(0, out.shape[0], out, columns, joints, noise, tables, constants)
+
+
+@njit(cache=True, error_model="numpy")
+def measure_rows(lo, hi, out, columns, joints, noise, tables, constants):
+    """:func:`measure_joints` of the rows lo <= i < hi."""
     state, level, target, switch_elapsed = joints[0], joints[1], joints[2], joints[3]
     nominal_stiffness = tables[3]
     noise_ring, noise_left, slot = noise
@@ -265,7 +319,7 @@ def measure_joints(out, columns, joints, noise, tables, constants):
         columns[4],
     )
     exhausted = 0
-    for i in range(out.shape[0]):
+    for i in range(lo, hi):
         deflection = state[i, TH_M] / gear_ratio - state[i, TH_L]
         omega_m = state[i, W_M]
         omega_l = state[i, W_L]
@@ -294,26 +348,45 @@ def place_noise(noise_ring, blocks, rows, slot):
     into ``noise_ring`` (B, N, 3): the block's entries are used last first, so entry B - 1 - j
     serves the j-th reading from now, which reads slot (slot + j) mod B. (Rows are copied in
     tiles of PLACE_TILE so that both sides of this transpose stay in cache.)"""
-    size = noise_ring.shape[0]
     for first in range(0, rows.shape[0], PLACE_TILE):
-        last = min(first + PLACE_TILE, rows.shape[0])
-        for j in range(size):
-            position = (slot + j) % size
-            for r in range(first, last):
-                i = rows[r]
-                for c in range(3):
-                    noise_ring[position, i, c] = blocks[r, size - 1 - j, c]
+        _place_noise_tile(noise_ring, blocks, rows, slot, first)
+
+
+@njit(cache=True, parallel=True, error_model="numpy")
+def place_noise_parallel(noise_ring, blocks, rows, slot):
+    """:func:`place_noise`, its tiles shared among numba's threads."""
+    for tile in prange((rows.shape[0] + PLACE_TILE - 1) // PLACE_TILE):
+        _place_noise_tile(noise_ring, blocks, rows, slot, tile * PLACE_TILE)
+
+
+@njit(cache=True, error_model="numpy")
+def _place_noise_tile(noise_ring, blocks, rows, slot, first):
+    """The rows ``rows[first:first + PLACE_TILE]`` of :func:`place_noise`."""
+    size = noise_ring.shape[0]
+    last = min(first + PLACE_TILE, rows.shape[0])
+    for j in range(size):
+        position = (slot + j) % size
+        for r in range(first, last):
+            i = rows[r]
+            for c in range(3):
+                noise_ring[position, i, c] = blocks[r, size - 1 - j, c]
 
 
 @njit(cache=True, error_model="numpy")
 def true_torques(out, joints, tables, constants):
     """The truth of every joint into ``out`` (3, N): torque tau = K z_1 [Nm] (Eq. M3),
     deflection z_1 = th_m / N - th_l [rad] and the true K of its current stage [Nm/rad]."""
+    true_torque_rows(0, out.shape[1], out, joints, tables, constants)
+
+
+@njit(cache=True, error_model="numpy")
+def true_torque_rows(lo, hi, out, joints, tables, constants):
+    """:func:`true_torques` of the rows lo <= i < hi."""
     state, level, target, switch_elapsed = joints[0], joints[1], joints[2], joints[3]
     table_row, true_stiffness = tables[1], tables[2]
     gear_ratio, switch_duration = constants[0], constants[2]
     num_levels, num_stages = constants[3], constants[4]
-    for i in range(out.shape[1]):
+    for i in range(lo, hi):
         deflection = state[i, TH_M] / gear_ratio - state[i, TH_L]
         stage = current_stage(
             level[i], target[i], switch_elapsed[i], switch_duration, num_levels, num_stages
@@ -409,17 +482,115 @@ def step_episodes(
         reward_weights: (tau_s, c_u, c_b, worst_step_reward) of Eqs. (R1), (R2).
         joints, tables, constants: the simulator's tuples (module docstring).
     """
+    n = motor_action.shape[0]
+    check_levels(level_request, constants[3])
+    command, truth = np.empty(n), np.empty((3, n))
+    step_rows(
+        0,
+        n,
+        motor_action,
+        level_request,
+        column,
+        episodes,
+        windows,
+        has_contact_events,
+        deflection_limit,
+        joint_torque_limit,
+        reward_weights,
+        reward,
+        terminated,
+        truncated,
+        command,
+        truth,
+        joints,
+        tables,
+        constants,
+    )
+
+
+@njit(cache=True, parallel=True, error_model="numpy")
+def step_episodes_parallel(
+    motor_action,
+    level_request,
+    column,
+    episodes,
+    windows,
+    has_contact_events,
+    deflection_limit,
+    joint_torque_limit,
+    reward_weights,
+    reward,
+    terminated,
+    truncated,
+    joints,
+    tables,
+    constants,
+    tiles,
+):
+    """:func:`step_episodes`, its rows split into ``tiles`` (1 <= tiles <= N) equal tiles run on
+    numba's threads (one per thread: :func:`parallel_tiles`)."""
+    n = motor_action.shape[0]
+    check_levels(level_request, constants[3])
+    command, truth = np.empty(n), np.empty((3, n))
+    for tile in prange(tiles):
+        step_rows(
+            tile * n // tiles,
+            (tile + 1) * n // tiles,
+            motor_action,
+            level_request,
+            column,
+            episodes,
+            windows,
+            has_contact_events,
+            deflection_limit,
+            joint_torque_limit,
+            reward_weights,
+            reward,
+            terminated,
+            truncated,
+            command,
+            truth,
+            joints,
+            tables,
+            constants,
+        )
+
+
+@njit(cache=True, error_model="numpy")
+def step_rows(
+    lo,
+    hi,
+    motor_action,
+    level_request,
+    column,
+    episodes,
+    windows,
+    has_contact_events,
+    deflection_limit,
+    joint_torque_limit,
+    reward_weights,
+    reward,
+    terminated,
+    truncated,
+    command,
+    truth,
+    joints,
+    tables,
+    constants,
+):
+    """:func:`step_episodes` of the rows lo <= i < hi (levels checked), with scratch
+    ``command`` (N,) and ``truth`` (3, N) of which it uses those rows."""
     step_count, max_steps, _, requested_level = episodes
     reference, motor_disturbance, load_disturbance, level_window, contact_window = windows
     torque_error_scale, effort_weight, refusal_weight, worst_step_reward = reward_weights
     state, motor_torque, switch_blocked = joints[0], joints[7], joints[8]
     torque_limit = constants[7]
-    n = motor_action.shape[0]
-    command = np.empty(n)
-    for i in range(n):
+    for i in range(lo, hi):
         command[i] = min(max(motor_action[i], -1.0), 1.0) * torque_limit
 
-    advance_joints(
+    advance_rows(
+        lo,
+        hi,
         command,
         level_request,
         motor_disturbance,
@@ -432,10 +603,9 @@ def step_episodes(
         constants,
     )
 
-    truth = np.empty((3, n))
-    true_torques(truth, joints, tables, constants)
+    true_torque_rows(lo, hi, truth, joints, tables, constants)
     after = column + 1
-    for i in range(n):
+    for i in range(lo, hi):
         step_count[i] += 1
         requested_level[i] = level_window[after, i]
         error = abs(truth[0, i] - reference[after, i])
@@ -486,16 +656,89 @@ def observe_episodes(
     indices of :class:`dvsa_gym.observation.ObservationLayout`. Returns how many rows used up
     their noise block.
     """
+    return observe_rows(
+        0,
+        obs.shape[0],
+        obs,
+        column,
+        requested_level,
+        reference,
+        reference_offsets,
+        reference_columns,
+        entry_columns,
+        joints,
+        noise,
+        tables,
+        constants,
+    )
+
+
+@njit(cache=True, parallel=True, error_model="numpy")
+def observe_episodes_parallel(
+    obs,
+    column,
+    requested_level,
+    reference,
+    reference_offsets,
+    reference_columns,
+    entry_columns,
+    joints,
+    noise,
+    tables,
+    constants,
+    tiles,
+):
+    """:func:`observe_episodes`, its rows split into ``tiles`` tiles run on numba's threads
+    (:func:`parallel_tiles`)."""
+    n = obs.shape[0]
+    exhausted = 0
+    for tile in prange(tiles):
+        exhausted += observe_rows(
+            tile * n // tiles,
+            (tile + 1) * n // tiles,
+            obs,
+            column,
+            requested_level,
+            reference,
+            reference_offsets,
+            reference_columns,
+            entry_columns,
+            joints,
+            noise,
+            tables,
+            constants,
+        )
+    return exhausted
+
+
+@njit(cache=True, error_model="numpy")
+def observe_rows(
+    lo,
+    hi,
+    obs,
+    column,
+    requested_level,
+    reference,
+    reference_offsets,
+    reference_columns,
+    entry_columns,
+    joints,
+    noise,
+    tables,
+    constants,
+):
+    """:func:`observe_episodes` of the rows lo <= i < hi; returns how many of them used up
+    their noise block."""
     level, target, switch_elapsed = joints[1], joints[2], joints[3]
     switch_duration = constants[2]
-    exhausted = measure_joints(obs, entry_columns[:5], joints, noise, tables, constants)
+    exhausted = measure_rows(lo, hi, obs, entry_columns[:5], joints, noise, tables, constants)
     level_col, requested_col, progress_col = entry_columns[5], entry_columns[6], entry_columns[7]
     for j in range(reference_offsets.shape[0]):
         source = reference[column + reference_offsets[j]]
         target_col = reference_columns[j]
-        for i in range(obs.shape[0]):
+        for i in range(lo, hi):
             obs[i, target_col] = source[i]
-    for i in range(obs.shape[0]):
+    for i in range(lo, hi):
         obs[i, level_col] = level[i]
         obs[i, requested_col] = requested_level[i]
         switching = level[i] != target[i]
@@ -509,9 +752,15 @@ def episode_truth(out, column, reference, joints, tables, constants):
     true torque K z_1 [Nm], true deflection [rad], true stiffness of the current stage [Nm/rad]
     (:func:`true_torques`), time [s], torque reference now (window column ``column``) [Nm] and
     the applied motor torque [Nm]."""
+    truth_rows(0, out.shape[1], out, column, reference, joints, tables, constants)
+
+
+@njit(cache=True, error_model="numpy")
+def truth_rows(lo, hi, out, column, reference, joints, tables, constants):
+    """:func:`episode_truth` of the rows lo <= i < hi."""
     motor_torque, time = joints[7], joints[9]
-    true_torques(out[:3], joints, tables, constants)
-    for i in range(out.shape[1]):
+    true_torque_rows(lo, hi, out[:3], joints, tables, constants)
+    for i in range(lo, hi):
         out[3, i] = time[i]
         out[4, i] = reference[column, i]
         out[5, i] = motor_torque[i]
@@ -775,28 +1024,88 @@ def fill_schedules(
         windows: (motor (W, N), load (W, N), level (W, N), contact (W, N)) to write.
         stop_column: one past the last window column to fill (<= W).
     """
+    for first in range(0, rows.shape[0], SCHEDULE_TILE):  # the tile's schedules stay in cache
+        _schedule_tile(
+            first,
+            rows,
+            first_column,
+            window_start,
+            control_period,
+            levels,
+            contacts,
+            motor_disturbances,
+            load_disturbances,
+            windows,
+            stop_column,
+        )
+
+
+@njit(cache=True, parallel=True, error_model="numpy")
+def fill_schedules_parallel(
+    rows,
+    first_column,
+    window_start,
+    control_period,
+    levels,
+    contacts,
+    motor_disturbances,
+    load_disturbances,
+    windows,
+    stop_column,
+):
+    """:func:`fill_schedules`, its tiles of rows shared among numba's threads."""
+    for tile in prange((rows.shape[0] + SCHEDULE_TILE - 1) // SCHEDULE_TILE):
+        _schedule_tile(
+            tile * SCHEDULE_TILE,
+            rows,
+            first_column,
+            window_start,
+            control_period,
+            levels,
+            contacts,
+            motor_disturbances,
+            load_disturbances,
+            windows,
+            stop_column,
+        )
+
+
+@njit(cache=True, error_model="numpy")
+def _schedule_tile(
+    first,
+    rows,
+    first_column,
+    window_start,
+    control_period,
+    levels,
+    contacts,
+    motor_disturbances,
+    load_disturbances,
+    windows,
+    stop_column,
+):
+    """The rows ``rows[first:first + SCHEDULE_TILE]`` of :func:`fill_schedules`."""
     initial_level, request_t, request_level = levels
     initial_contact, event_t, event_on = contacts
     motor_window, load_window, level_window, contact_window = windows
-    for first in range(0, rows.shape[0], SCHEDULE_TILE):  # the tile's schedules stay in cache
-        for c in range(first_column, min(stop_column, level_window.shape[0])):
-            for r in range(first, min(first + SCHEDULE_TILE, rows.shape[0])):
-                i = rows[r]
-                t = (window_start[i] + c) * control_period
-                level = initial_level[i]
-                for j in range(request_t.shape[0]):  # in time order (padded with inf)
-                    if t < request_t[j, i]:
-                        break
-                    level = request_level[j, i]
-                level_window[c, i] = level
-                on = initial_contact[i]
-                for j in range(event_t.shape[0]):  # in time order (padded with inf)
-                    if t < event_t[j, i]:
-                        break
-                    on = event_on[j, i]
-                contact_window[c, i] = on
-                motor_window[c, i] = _disturbance_sum(t, i, motor_disturbances)
-                load_window[c, i] = _disturbance_sum(t, i, load_disturbances)
+    for c in range(first_column, min(stop_column, level_window.shape[0])):
+        for r in range(first, min(first + SCHEDULE_TILE, rows.shape[0])):
+            i = rows[r]
+            t = (window_start[i] + c) * control_period
+            level = initial_level[i]
+            for j in range(request_t.shape[0]):  # in time order (padded with inf)
+                if t < request_t[j, i]:
+                    break
+                level = request_level[j, i]
+            level_window[c, i] = level
+            on = initial_contact[i]
+            for j in range(event_t.shape[0]):  # in time order (padded with inf)
+                if t < event_t[j, i]:
+                    break
+                on = event_on[j, i]
+            contact_window[c, i] = on
+            motor_window[c, i] = _disturbance_sum(t, i, motor_disturbances)
+            load_window[c, i] = _disturbance_sum(t, i, load_disturbances)
 
 
 @njit(cache=True, error_model="numpy")
@@ -822,6 +1131,59 @@ def fill_reference(
     sweep only where b_2 != 0 and the slope only where a_1 != 0 (it adds them as exact zeros
     elsewhere).
     """
+    for first in range(0, rows.shape[0], SCHEDULE_TILE):
+        _reference_tile(
+            first,
+            rows,
+            first_column,
+            window_start,
+            control_period,
+            piece_start,
+            coefficients,
+            window,
+            stop_column,
+        )
+
+
+@njit(cache=True, parallel=True, error_model="numpy")
+def fill_reference_parallel(
+    rows,
+    first_column,
+    window_start,
+    control_period,
+    piece_start,
+    coefficients,
+    window,
+    stop_column,
+):
+    """:func:`fill_reference`, its tiles of rows shared among numba's threads."""
+    for tile in prange((rows.shape[0] + SCHEDULE_TILE - 1) // SCHEDULE_TILE):
+        _reference_tile(
+            tile * SCHEDULE_TILE,
+            rows,
+            first_column,
+            window_start,
+            control_period,
+            piece_start,
+            coefficients,
+            window,
+            stop_column,
+        )
+
+
+@njit(cache=True, error_model="numpy")
+def _reference_tile(
+    first,
+    rows,
+    first_column,
+    window_start,
+    control_period,
+    piece_start,
+    coefficients,
+    window,
+    stop_column,
+):
+    """The rows ``rows[first:first + SCHEDULE_TILE]`` of :func:`fill_reference`."""
     a0, a1, A, b0, b1, b2 = (
         coefficients[0],
         coefficients[1],
@@ -831,30 +1193,29 @@ def fill_reference(
         coefficients[5],
     )
     starts = piece_start.shape[0]
-    for first in range(0, rows.shape[0], SCHEDULE_TILE):
-        for c in range(first_column, min(stop_column, window.shape[0])):
-            for r in range(first, min(first + SCHEDULE_TILE, rows.shape[0])):
-                i = rows[r]
-                t = (window_start[i] + c) * control_period
-                k = 0  # the piece starts are strictly increasing (padded with inf)
-                while k < starts and piece_start[k, i] <= t:
-                    k += 1
-                if A[i, k] != 0.0:
-                    if b2[i, k] != 0.0:
-                        x = b2[i, k] * t
-                        x += b1[i, k]
-                        x *= t
-                    else:
-                        x = b1[i, k] * t
-                    x += b0[i, k]
-                    x = math.sin(x)
-                    x *= A[i, k]
-                    x += a0[i, k]
+    for c in range(first_column, min(stop_column, window.shape[0])):
+        for r in range(first, min(first + SCHEDULE_TILE, rows.shape[0])):
+            i = rows[r]
+            t = (window_start[i] + c) * control_period
+            k = 0  # the piece starts are strictly increasing (padded with inf)
+            while k < starts and piece_start[k, i] <= t:
+                k += 1
+            if A[i, k] != 0.0:
+                if b2[i, k] != 0.0:
+                    x = b2[i, k] * t
+                    x += b1[i, k]
+                    x *= t
                 else:
-                    x = a0[i, k]
-                if a1[i, k] != 0.0:
-                    x += a1[i, k] * t
-                window[c, i] = x
+                    x = b1[i, k] * t
+                x += b0[i, k]
+                x = math.sin(x)
+                x *= A[i, k]
+                x += a0[i, k]
+            else:
+                x = a0[i, k]
+            if a1[i, k] != 0.0:
+                x += a1[i, k] * t
+            window[c, i] = x
 
 
 @njit(cache=True, error_model="numpy")
@@ -885,7 +1246,12 @@ def step_observe_episodes(
     ``obs`` and :func:`episode_truth` into ``truth`` at ``column + 1``: one compiled call for
     the single env's step (the caller refills used-up noise blocks first and makes sure that
     no window refill falls between them). Returns how many rows used up their noise block."""
-    step_episodes(
+    n = motor_action.shape[0]
+    check_levels(level_request, constants[3])
+    command, scratch = np.empty(n), np.empty((3, n))
+    return step_observe_rows(
+        0,
+        n,
         motor_action,
         level_request,
         column,
@@ -898,11 +1264,137 @@ def step_observe_episodes(
         reward,
         terminated,
         truncated,
+        obs,
+        reference_offsets,
+        reference_columns,
+        entry_columns,
+        truth,
+        command,
+        scratch,
+        joints,
+        noise,
+        tables,
+        constants,
+    )
+
+
+@njit(cache=True, parallel=True, error_model="numpy")
+def step_observe_episodes_parallel(
+    motor_action,
+    level_request,
+    column,
+    episodes,
+    windows,
+    has_contact_events,
+    deflection_limit,
+    joint_torque_limit,
+    reward_weights,
+    reward,
+    terminated,
+    truncated,
+    obs,
+    reference_offsets,
+    reference_columns,
+    entry_columns,
+    truth,
+    joints,
+    noise,
+    tables,
+    constants,
+    tiles,
+):
+    """:func:`step_observe_episodes`, its rows split into ``tiles`` tiles run on numba's threads
+    (:func:`parallel_tiles`): step, observation and truth of a tile run together, so that its
+    rows stay in one core's cache."""
+    n = motor_action.shape[0]
+    check_levels(level_request, constants[3])
+    command, scratch = np.empty(n), np.empty((3, n))
+    exhausted = 0
+    for tile in prange(tiles):
+        exhausted += step_observe_rows(
+            tile * n // tiles,
+            (tile + 1) * n // tiles,
+            motor_action,
+            level_request,
+            column,
+            episodes,
+            windows,
+            has_contact_events,
+            deflection_limit,
+            joint_torque_limit,
+            reward_weights,
+            reward,
+            terminated,
+            truncated,
+            obs,
+            reference_offsets,
+            reference_columns,
+            entry_columns,
+            truth,
+            command,
+            scratch,
+            joints,
+            noise,
+            tables,
+            constants,
+        )
+    return exhausted
+
+
+@njit(cache=True, error_model="numpy")
+def step_observe_rows(
+    lo,
+    hi,
+    motor_action,
+    level_request,
+    column,
+    episodes,
+    windows,
+    has_contact_events,
+    deflection_limit,
+    joint_torque_limit,
+    reward_weights,
+    reward,
+    terminated,
+    truncated,
+    obs,
+    reference_offsets,
+    reference_columns,
+    entry_columns,
+    truth,
+    command,
+    scratch,
+    joints,
+    noise,
+    tables,
+    constants,
+):
+    """:func:`step_observe_episodes` of the rows lo <= i < hi (levels checked), with the
+    scratch of :func:`step_rows`; returns how many of them used up their noise block."""
+    step_rows(
+        lo,
+        hi,
+        motor_action,
+        level_request,
+        column,
+        episodes,
+        windows,
+        has_contact_events,
+        deflection_limit,
+        joint_torque_limit,
+        reward_weights,
+        reward,
+        terminated,
+        truncated,
+        command,
+        scratch,
         joints,
         tables,
         constants,
     )
-    exhausted = observe_episodes(
+    exhausted = observe_rows(
+        lo,
+        hi,
         obs,
         column + 1,
         episodes[3],
@@ -915,5 +1407,5 @@ def step_observe_episodes(
         tables,
         constants,
     )
-    episode_truth(truth, column + 1, windows[0], joints, tables, constants)
+    truth_rows(lo, hi, truth, column + 1, windows[0], joints, tables, constants)
     return exhausted

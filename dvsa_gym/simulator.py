@@ -387,7 +387,9 @@ class Simulator:
         rows = np.flatnonzero(self._noise_left == 0)
         blocks = np.empty((rows.size, self.NOISE_BLOCK, 3))
         draw_standard_normal(rngs, rows, blocks)
-        kernels.place_noise(self._noise_ring, blocks, rows, self._readings % self.NOISE_BLOCK)
+        parallel = rows.size >= kernels.PARALLEL_MIN_ROWS
+        place = kernels.place_noise_parallel if parallel else kernels.place_noise
+        place(self._noise_ring, blocks, rows, self._readings % self.NOISE_BLOCK)
         self._noise_left[rows] = self.NOISE_BLOCK
         self._noise_due = False
 

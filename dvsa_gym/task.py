@@ -303,8 +303,23 @@ class Task:
             REFUSAL_WEIGHT,
             WORST_STEP_REWARD,
         )
+        parallel = num_envs >= kernels.PARALLEL_MIN_ROWS
+        self._parallel = parallel
+        self._step_kernel = kernels.step_episodes_parallel if parallel else kernels.step_episodes
+        self._observe_kernel = (
+            kernels.observe_episodes_parallel if parallel else kernels.observe_episodes
+        )
+        self._step_observe_kernel = (
+            kernels.step_observe_episodes_parallel if parallel else kernels.step_observe_episodes
+        )
+        """The compiled step, observation and fused kernels: on numba's threads from
+        ``kernels.PARALLEL_MIN_ROWS`` rows on (the same numbers)."""
         self._deflection_limit = float(self.params.deflection_limit)
         self._joint_torque_limit = float(self.params.joint_torque_limit)
+
+    def _tiles(self) -> tuple[int, ...]:
+        """The extra argument of the parallel kernels (their row tiles), none for the serial."""
+        return (kernels.parallel_tiles(self.num_envs),) if self._parallel else ()
 
     def _episodes(self) -> tuple:
         """The per-row episode arrays in the order of :mod:`dvsa_gym.kernels`."""
@@ -402,7 +417,7 @@ class Task:
         sim = self.sim
         column = self._column()
         try:
-            kernels.step_episodes(
+            self._step_kernel(
                 per_row(motor_action, n, np.float64),
                 level_request,
                 column,
@@ -418,6 +433,7 @@ class Task:
                 sim._joints(),
                 sim._tables(),
                 sim._constants,
+                *self._tiles(),
             )
         except ValueError:
             raise ValueError(
@@ -456,7 +472,7 @@ class Task:
         terminated = np.empty(n, dtype=bool)
         truncated = np.empty(n, dtype=bool)
         try:
-            exhausted = kernels.step_observe_episodes(
+            exhausted = self._step_observe_kernel(
                 motor_action,
                 level_request,
                 column,
@@ -478,6 +494,7 @@ class Task:
                 sim._noise(),
                 sim._tables(),
                 sim._constants,
+                *self._tiles(),
             )
         except ValueError:
             raise ValueError(
@@ -502,7 +519,7 @@ class Task:
             raise ValueError(f"out must have shape {(n, size)}, got {out.shape}")
         sim = self.sim
         sim._refill_noise(rngs)
-        exhausted = kernels.observe_episodes(
+        exhausted = self._observe_kernel(
             out,
             self._column(),
             self.requested_level,
@@ -514,6 +531,7 @@ class Task:
             sim._noise(),
             sim._tables(),
             sim._constants,
+            *self._tiles(),
         )
         sim._count_reading(exhausted)
         return out

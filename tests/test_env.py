@@ -10,6 +10,7 @@ from gymnasium.utils.env_checker import check_env as gym_check_env
 from stable_baselines3.common.env_checker import check_env as sb3_check_env
 
 import dvsa_gym  # noqa: F401
+from dvsa_gym import kernels
 from dvsa_gym.env import DVSATorqueEnv
 from dvsa_gym.params import DVSAParams
 from dvsa_gym.task import Task, TaskConfig
@@ -223,6 +224,39 @@ def test_vector_env_rows_equal_single_envs_in_a_larger_batch():
             o, r, *_ = env.step({"motor": motor[i], "stiffness": int(level[i])})
             np.testing.assert_array_equal(obs_v[i], o)
             assert rew_v[i] == r
+
+
+@pytest.mark.parametrize("autoreset_mode", ["NextStep", "SameStep"])
+def test_the_threaded_kernels_give_the_numbers_of_the_serial_ones(monkeypatch, autoreset_mode):
+    """Large batches step, observe, refill their windows and draw their noise on numba's
+    threads (kernels.PARALLEL_MIN_ROWS); forced on for 37 rows split into two tiles, with
+    randomized plants and episodes short enough to autoreset on most steps, every output
+    equals that of the serial kernels, bit for bit."""
+
+    def rollout(parallel_from: int) -> list[np.ndarray]:
+        monkeypatch.setattr(kernels, "PARALLEL_MIN_ROWS", parallel_from)
+        monkeypatch.setattr(kernels, "parallel_tiles", lambda num_rows: 2)
+        vec = gym.make_vec(
+            "DVSA-Torque-v0",
+            num_envs=37,
+            nonidealities="training",
+            random_duration=0.01,
+            autoreset_mode=autoreset_mode,
+        )
+        assert vec.unwrapped.task._parallel == (parallel_from == 1)
+        out = list(vec.reset(seed=3)[:1])
+        rng = np.random.default_rng(4)
+        for _ in range(700):  # 100-step episodes, a window refill every 64 steps
+            motor = rng.uniform(-1, 1, size=(37, 1)).astype(np.float32)
+            obs, reward, terminated, truncated, info = vec.step(
+                {"motor": motor, "stiffness": rng.integers(0, 4, size=37)}
+            )
+            out += [obs, reward, terminated, truncated, info["torque"], info["stiffness"]]
+        return out
+
+    serial, threaded = rollout(1 << 30), rollout(1)
+    for a, b in zip(serial, threaded, strict=True):
+        np.testing.assert_array_equal(a, b)
 
 
 def test_rows_reset_at_different_times_equal_single_envs_across_window_refills():

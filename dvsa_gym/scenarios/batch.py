@@ -380,8 +380,10 @@ class ScenarioBatch:
 
         names = ("start", "end", "amplitude", "omega", "phase")
         sides = [tuple(self._disturbance[side][k] for k in names) for side in ("motor", "load")]
-        kernels.fill_schedules(
-            np.ascontiguousarray(rows, dtype=np.intp),
+        rows = np.ascontiguousarray(rows, dtype=np.intp)
+        parallel = rows.size >= kernels.PARALLEL_MIN_ROWS
+        (kernels.fill_schedules_parallel if parallel else kernels.fill_schedules)(
+            rows,
             int(first_column),
             window_start,
             float(control_period),
@@ -408,8 +410,10 @@ class ScenarioBatch:
         (:func:`dvsa_gym.kernels.fill_reference`, one compiled pass, the same numbers)."""
         from dvsa_gym import kernels
 
-        kernels.fill_reference(
-            np.ascontiguousarray(rows, dtype=np.intp),
+        rows = np.ascontiguousarray(rows, dtype=np.intp)
+        parallel = rows.size >= kernels.PARALLEL_MIN_ROWS
+        (kernels.fill_reference_parallel if parallel else kernels.fill_reference)(
+            rows,
             int(first_column),
             window_start,
             float(control_period),
