@@ -20,7 +20,14 @@ What is implemented (equations of ``docs/model.md``):
 
 The batch functions take whole arrays and are called once per step (also from one another);
 only scalar helpers are called once per row, because handing arrays to a compiled function costs
-reference counting on every call. All kernels live in this one module on purpose: numba's cache
+reference counting on every call.
+
+Batches of ``PARALLEL_MIN_ROWS`` rows or more run the ``*_parallel`` drivers, which split the
+rows into one tile per numba thread and call the same per-row workers (``*_rows``, over rows
+lo <= i < hi) that the serial kernels call over all rows. The workers take lo and hi as
+unsigned integers (``np.uintp``): numba adds NumPy's negative-index wraparound to every array
+index it cannot prove non-negative, and with signed bounds that made the fused step 25 %
+slower. All kernels live in this one module on purpose: numba's cache
 is keyed on the source file of the compiled function only, so a kernel in another file would
 keep running a stale copy of a function edited here.
 
@@ -195,6 +202,7 @@ def advance_rows(
     constants,
 ):
     """:func:`advance_joints` of the rows lo <= i < hi, whose level requests are checked."""
+    lo, hi = np.uintp(lo), np.uintp(hi)  # unsigned indices (module docstring)
     (
         state,
         level,
@@ -304,6 +312,7 @@ def measure_joints(out, columns, joints, noise, tables, constants):
 @njit(cache=True, error_model="numpy")
 def measure_rows(lo, hi, out, columns, joints, noise, tables, constants):
     """:func:`measure_joints` of the rows lo <= i < hi."""
+    lo, hi = np.uintp(lo), np.uintp(hi)  # unsigned indices (module docstring)
     state, level, target, switch_elapsed = joints[0], joints[1], joints[2], joints[3]
     nominal_stiffness = tables[3]
     noise_ring, noise_left, slot = noise
@@ -382,6 +391,7 @@ def true_torques(out, joints, tables, constants):
 @njit(cache=True, error_model="numpy")
 def true_torque_rows(lo, hi, out, joints, tables, constants):
     """:func:`true_torques` of the rows lo <= i < hi."""
+    lo, hi = np.uintp(lo), np.uintp(hi)  # unsigned indices (module docstring)
     state, level, target, switch_elapsed = joints[0], joints[1], joints[2], joints[3]
     table_row, true_stiffness = tables[1], tables[2]
     gear_ratio, switch_duration = constants[0], constants[2]
@@ -580,6 +590,7 @@ def step_rows(
 ):
     """:func:`step_episodes` of the rows lo <= i < hi (levels checked), with scratch
     ``command`` (N,) and ``truth`` (3, N) of which it uses those rows."""
+    lo, hi = np.uintp(lo), np.uintp(hi)  # unsigned indices (module docstring)
     step_count, max_steps, _, requested_level = episodes
     reference, motor_disturbance, load_disturbance, level_window, contact_window = windows
     torque_error_scale, effort_weight, refusal_weight, worst_step_reward = reward_weights
@@ -729,6 +740,7 @@ def observe_rows(
 ):
     """:func:`observe_episodes` of the rows lo <= i < hi; returns how many of them used up
     their noise block."""
+    lo, hi = np.uintp(lo), np.uintp(hi)  # unsigned indices (module docstring)
     level, target, switch_elapsed = joints[1], joints[2], joints[3]
     switch_duration = constants[2]
     exhausted = measure_rows(lo, hi, obs, entry_columns[:5], joints, noise, tables, constants)
@@ -758,6 +770,7 @@ def episode_truth(out, column, reference, joints, tables, constants):
 @njit(cache=True, error_model="numpy")
 def truth_rows(lo, hi, out, column, reference, joints, tables, constants):
     """:func:`episode_truth` of the rows lo <= i < hi."""
+    lo, hi = np.uintp(lo), np.uintp(hi)  # unsigned indices (module docstring)
     motor_torque, time = joints[7], joints[9]
     true_torque_rows(lo, hi, out[:3], joints, tables, constants)
     for i in range(lo, hi):
