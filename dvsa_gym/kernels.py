@@ -175,6 +175,7 @@ def advance_joints(
         joints,
         tables,
         constants,
+        np.zeros(motor_command.shape[0], dtype=np.bool_),
     )
 
 
@@ -200,8 +201,10 @@ def advance_rows(
     joints,
     tables,
     constants,
+    frozen,
 ):
-    """:func:`advance_joints` of the rows lo <= i < hi, whose level requests are checked."""
+    """:func:`advance_joints` of the rows lo <= i < hi, whose level requests are checked, except
+    those with ``frozen[i]`` (N,), which do not move."""
     lo, hi = np.uintp(lo), np.uintp(hi)  # unsigned indices (module docstring)
     (
         state,
@@ -236,6 +239,8 @@ def advance_rows(
         _,
     ) = constants
     for i in range(lo, hi):
+        if frozen[i]:
+            continue
         if set_contact:
             touching = contact_request[schedule_row, i]
             if touching and not contact[i]:
@@ -461,6 +466,7 @@ def step_episodes(
     reward,
     terminated,
     truncated,
+    frozen,
     joints,
     tables,
     constants,
@@ -490,6 +496,9 @@ def step_episodes(
         deflection_limit: |z_1| [rad] beyond which the episode terminates.
         joint_torque_limit: true |tau| = |K z_1| [Nm] beyond which the episode terminates.
         reward_weights: (tau_s, c_u, c_b, worst_step_reward) of Eqs. (R1), (R2).
+        frozen: (N,) bool, rows that sit this step out: they neither move nor count a step, and
+            get reward 0, not terminated, not truncated (a next-step autoreset whose new
+            episode starts at column ``column + 1``, :meth:`dvsa_gym.task.Task.step_observe`).
         joints, tables, constants: the simulator's tuples (module docstring).
     """
     n = motor_action.shape[0]
@@ -510,6 +519,7 @@ def step_episodes(
         reward,
         terminated,
         truncated,
+        frozen,
         command,
         truth,
         joints,
@@ -532,6 +542,7 @@ def step_episodes_parallel(
     reward,
     terminated,
     truncated,
+    frozen,
     joints,
     tables,
     constants,
@@ -558,6 +569,7 @@ def step_episodes_parallel(
             reward,
             terminated,
             truncated,
+            frozen,
             command,
             truth,
             joints,
@@ -582,6 +594,7 @@ def step_rows(
     reward,
     terminated,
     truncated,
+    frozen,
     command,
     truth,
     joints,
@@ -612,11 +625,15 @@ def step_rows(
         joints,
         tables,
         constants,
+        frozen,
     )
 
     true_torque_rows(lo, hi, truth, joints, tables, constants)
     after = column + 1
     for i in range(lo, hi):
+        if frozen[i]:  # starts its episode at the next column (Task.step_observe)
+            reward[i], terminated[i], truncated[i] = 0.0, False, False
+            continue
         step_count[i] += 1
         requested_level[i] = level_window[after, i]
         error = abs(truth[0, i] - reference[after, i])
@@ -1245,6 +1262,7 @@ def step_observe_episodes(
     reward,
     terminated,
     truncated,
+    frozen,
     obs,
     reference_offsets,
     reference_columns,
@@ -1277,6 +1295,7 @@ def step_observe_episodes(
         reward,
         terminated,
         truncated,
+        frozen,
         obs,
         reference_offsets,
         reference_columns,
@@ -1305,6 +1324,7 @@ def step_observe_episodes_parallel(
     reward,
     terminated,
     truncated,
+    frozen,
     obs,
     reference_offsets,
     reference_columns,
@@ -1339,6 +1359,7 @@ def step_observe_episodes_parallel(
             reward,
             terminated,
             truncated,
+            frozen,
             obs,
             reference_offsets,
             reference_columns,
@@ -1370,6 +1391,7 @@ def step_observe_rows(
     reward,
     terminated,
     truncated,
+    frozen,
     obs,
     reference_offsets,
     reference_columns,
@@ -1399,6 +1421,7 @@ def step_observe_rows(
         reward,
         terminated,
         truncated,
+        frozen,
         command,
         scratch,
         joints,

@@ -294,6 +294,8 @@ class Task:
         )
         self._has_contact_events = True
         self._rows = np.arange(num_envs)
+        self._none_frozen = np.zeros(num_envs, dtype=bool)
+        """The kernels' ``frozen`` argument when every row steps."""
         self._offsets = self._preview_offsets[None, :]
         self._reference_columns = np.asarray(self.layout.reference_columns(), dtype=np.intp)
         self._entry_columns = np.asarray(self.layout.entry_columns(), dtype=np.intp)
@@ -326,15 +328,23 @@ class Task:
         return (self.step_count, self.max_steps, self._window_start, self.requested_level)
 
     # ------------------------------------------------------------------ reset
-    def reset(self, rngs: Sequence[np.random.Generator], mask: np.ndarray | None = None) -> None:
+    def reset(
+        self,
+        rngs: Sequence[np.random.Generator],
+        mask: np.ndarray | None = None,
+        start_column: int | None = None,
+    ) -> None:
         """Start new episodes in the rows selected by ``mask`` (all if None); row i draws its
-        scenario, parameters and noise from ``rngs[i]`` only."""
+        scenario, parameters and noise from ``rngs[i]`` only. Unless every row starts over, the
+        new episodes start at window column ``start_column`` of the shared grid (default: the
+        current step's; :meth:`step_observe` passes the next step's)."""
         n = self.num_envs
         mask = np.ones(n, dtype=bool) if mask is None else np.asarray(mask, dtype=bool)
         rows = np.flatnonzero(mask)
         if rows.size == 0:
             return
-        column = self._column()  # before the step counts of ``rows`` go back to 0
+        # before the step counts of ``rows`` go back to 0
+        column = self._column() if start_column is None else start_column
         if self._fixed_scenarios is None:  # a generator: one table row per reset row
             name = self.config.scenario
             chosen = [rngs[i] for i in rows.tolist()]
@@ -430,6 +440,7 @@ class Task:
                 reward,
                 terminated,
                 truncated,
+                self._none_frozen,
                 sim._joints(),
                 sim._tables(),
                 sim._constants,
@@ -450,6 +461,7 @@ class Task:
         rngs: Sequence[np.random.Generator],
         out: np.ndarray,
         truth: np.ndarray,
+        restart: np.ndarray | None = None,
     ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """:meth:`step`, then :meth:`observation` into ``out`` and :meth:`truth` into ``truth``
         (6, N): the same numbers, in one compiled call
@@ -457,16 +469,29 @@ class Task:
         is reached in between (then the three calls). The sensor noise this reading needs is
         drawn before the physics: the physics draws nothing, so every row's Generator gives the
         same numbers in the same order. ``motor_action`` (N,) float64 and ``level_request``
-        (N,) intp must be C-contiguous (what :func:`dvsa_gym.env.validate_action` returns)."""
+        (N,) intp must be C-contiguous (what :func:`dvsa_gym.env.validate_action` returns).
+
+        ``restart`` (N,) bool: Gymnasium's next-step autoreset in the same call. Those rows
+        start new episodes (:meth:`reset`), sit the step out (reward 0, neither terminated nor
+        truncated) and return their first observation: the numbers of :meth:`step`, then
+        :meth:`reset` of those rows, then :meth:`observation`. In the compiled call they are
+        reset first, at the next step's column, and the kernel leaves them where they are.
+        """
         sim = self.sim
         column = self._column()
-        if sim._noise_due:
-            sim._refill_noise(rngs)
-        if column + 2 >= self._frontier:
+        restarting = restart is not None and restart.any()
+        if column + 2 >= self._frontier or (restarting and restart.all()):
             reward, terminated, truncated = self.step(motor_action, level_request)
+            if restarting:
+                self.reset(rngs, restart)
+                reward[restart], terminated[restart], truncated[restart] = 0.0, False, False
             self.observation(rngs, out)
             truth[...] = self.truth()
             return reward, terminated, truncated
+        if restarting:
+            self.reset(rngs, restart, start_column=column + 1)
+        if sim._noise_due:
+            sim._refill_noise(rngs)
         n = self.num_envs
         reward = np.empty(n)
         terminated = np.empty(n, dtype=bool)
@@ -485,6 +510,7 @@ class Task:
                 reward,
                 terminated,
                 truncated,
+                restart if restarting else self._none_frozen,
                 out,
                 self._preview_offsets,
                 self._reference_columns,

@@ -118,32 +118,28 @@ class DVSATorqueVectorEnv(VectorEnv):
             raise ResetNeeded("Cannot call env.step() before calling env.reset()")
         motor, level = validate_action(actions, self.num_envs, self.params.num_levels)
         task = self.task
-        if self.autoreset_mode == AutoresetMode.NEXT_STEP and not self._needs_reset.any():
-            # no row starts over: step, observation and truth in one compiled call
+        if self.autoreset_mode == AutoresetMode.NEXT_STEP:
+            # Gymnasium's next-step autoreset: envs that ended last step start over now. Step,
+            # restarts, observation and truth in one compiled call (Task.step_observe).
             obs = np.empty((self.num_envs, self._observation_size), dtype=np.float32)
             truth = np.empty((len(TRUTH_KEYS), self.num_envs))
-            reward, terminated, truncated = task.step_observe(motor, level, self._rngs, obs, truth)
+            restart = self._needs_reset if self._needs_reset.any() else None
+            reward, terminated, truncated = task.step_observe(
+                motor, level, self._rngs, obs, truth, restart
+            )
             self._time_limit(truncated)
             self._needs_reset = terminated | truncated
             return obs, reward, terminated, truncated, task.info(truth)
         reward, terminated, truncated = task.step(motor, level)
         self._time_limit(truncated)
-        if self.autoreset_mode == AutoresetMode.NEXT_STEP and np.count_nonzero(self._needs_reset):
-            # Gymnasium's next-step autoreset: envs that ended last step start over now.
-            task.reset(self._rngs, self._needs_reset)
-            reward = np.where(self._needs_reset, 0.0, reward)
-            terminated = terminated & ~self._needs_reset
-            truncated = truncated & ~self._needs_reset
         done = terminated | truncated
         info = task.info()
-        if self.autoreset_mode == AutoresetMode.SAME_STEP and np.count_nonzero(done):
+        if np.count_nonzero(done):  # same-step autoreset
             info["final_obs"] = self._observe().copy()
             info["final_info"] = info.copy()
             info["_final_obs"] = done.copy()
             task.reset(self._rngs, done)
             info.update(task.info())
-        else:
-            self._needs_reset = done
         return self._observe(), reward, terminated, truncated, info
 
     def _time_limit(self, truncated: np.ndarray) -> None:
