@@ -4,8 +4,9 @@ run at N = 4096 with random actions, with the rows reset per step, and of the tr
 
     python benchmarks/env_profile.py      # ~10 s; profiled, so slower than env_speed.py's rates
 
-It ends with two timings, not profiled: the training envs' decisions/s plain and with
-``--reward-baseline`` (Eq. RL10), and one frontier refill of the scenario windows at N = 4096.
+It ends with timings, not profiled: the training envs' decisions/s plain and with
+``--reward-baseline`` (Eq. RL10), one frontier refill of the scenario windows at N = 4096, and
+the fused step kernel at N = 4096 on one thread and on numba's threads.
 
 The rates themselves come from ``benchmarks/env_speed.py``; this prints the top functions by own
 time, with their own and cumulative time per (vector) step.
@@ -139,8 +140,53 @@ def window_refill(num_envs: int = 4096, repeat: int = 10) -> None:
               f"({per_sample:.1f} ns per sample)")  # fmt: skip
 
 
+def fused_step(num_envs: int = 4096, repeat: int = 1000) -> None:
+    """The fused step kernel (step, observation and truth of every row, one compiled call) on
+    one thread and on every numba thread (docs/env.md, "Threads"), best of 5 x ``repeat``, with
+    no refill, reset or noise draw in between: the kernel's own cost per step."""
+    import time
+
+    import numba
+
+    from dvsa_gym import kernels
+    from dvsa_gym.env import validate_action
+    from dvsa_gym.task import TRUTH_KEYS
+
+    env = gym.make_vec("DVSA-Torque-v0", num_envs=num_envs, vectorization_mode="vector_entry_point")
+    env.action_space.seed(0)
+    env.reset(seed=0)
+    task, sim = env.unwrapped.task, env.unwrapped.task.sim
+    motor, level = validate_action(env.action_space.sample(), num_envs, sim.params.num_levels)
+    arguments = (
+        motor, level, task._column(), task._episodes(), task._windows, task._has_contact_events,
+        task._deflection_limit, task._joint_torque_limit, task._reward_weights,
+        np.empty(num_envs), np.empty(num_envs, dtype=bool), np.empty(num_envs, dtype=bool),
+        task._none_frozen, np.empty((num_envs, task.layout.size), dtype=np.float32),
+        task._preview_offsets, task._reference_columns, task._entry_columns,
+        np.empty((len(TRUTH_KEYS), num_envs)), sim._joints(), sim._noise(), sim._tables(),
+        sim._constants,
+    )  # fmt: skip
+    threads = numba.get_num_threads()
+    calls = {
+        "serial kernel": lambda: kernels.step_observe_episodes(*arguments),
+        f"threaded kernel, {threads} threads": lambda: kernels.step_observe_episodes_parallel(
+            *arguments, kernels.parallel_tiles(num_envs)
+        ),
+    }
+    for name, call in calls.items():
+        call()
+        best = math.inf
+        for _ in range(5):
+            t0 = time.perf_counter()
+            for _ in range(repeat):
+                call()
+            best = min(best, (time.perf_counter() - t0) / repeat)
+        print(f"fused step, N = {num_envs}, {name}: {1e6 * best:.0f} us per step")
+
+
 if __name__ == "__main__":
     vector_long()
     training_envs()
     training_env_rate()
     window_refill()
+    fused_step()

@@ -236,16 +236,16 @@ class Simulator:
         U(1 - f, 1 + f)).
         """
         n = self.num_envs
-        mask = np.ones(n, dtype=bool) if mask is None else np.asarray(mask, dtype=bool)
-        level = np.broadcast_to(np.asarray(initial_level, dtype=np.intp), (n,))
-        if np.any((level < 0) | (level >= self.params.num_levels)):
+        rows = np.arange(n) if mask is None else np.flatnonzero(np.asarray(mask, dtype=bool))
+        # a few rows of a partial reset: index, not mask, and read only those rows
+        level = np.broadcast_to(np.asarray(initial_level, dtype=np.intp), (n,))[rows]
+        if level.size and (level.min() < 0 or level.max() >= self.params.num_levels):
             raise ValueError(
-                f"initial_level must be in [0, {self.params.num_levels - 1}], got {level[mask]}"
+                f"initial_level must be in [0, {self.params.num_levels - 1}], got {level}"
             )
-        rows = np.flatnonzero(mask)  # a few rows of a partial reset: index, not mask
         self.state[rows] = 0.0
-        self.level[rows] = level[rows]
-        self.target[rows] = level[rows]
+        self.level[rows] = level
+        self.target[rows] = level
         self.contact[rows] = np.broadcast_to(np.asarray(initial_contact, dtype=bool), (n,))[rows]
         for array in (self.switch_elapsed, self.contact_angle, self.pending_command,
                       self.motor_torque, self.time):  # fmt: skip

@@ -351,7 +351,7 @@ class Task:
             table = draw_tables(name, chosen, self.params.num_levels, self.config.random_duration)
             self.batch.set_table(rows, table, GENERATED_CAPS, name, DESCRIPTIONS[name])
         batch = self.batch
-        initial_level = batch.initial_level.astype(np.intp)
+        initial_level = batch.initial_level  # (N,) int64: read by the simulator at ``rows``
         self.sim.reset(rngs, initial_level, batch.initial_contact, mask)
         self.step_count[rows] = 0
         dt = self.config.control_period
