@@ -180,6 +180,18 @@ def standard_normal_rows_parallel(states, rows, out):
 
 
 @njit(cache=True)
+def random_rows(states, rows, out):
+    """``out[r] = Generator_{rows[r]}.random(out.shape[1])`` for every r, on ``states``: NumPy's
+    ``random`` for PCG64, (output >> 11) 2^-53 (docs/model.md, "Sensor noise streams")."""
+    for r in range(rows.shape[0]):
+        i = rows[r]
+        hi, lo, inc_hi, inc_lo = states[i, 0], states[i, 1], states[i, 2], states[i, 3]
+        for k in range(out.shape[1]):
+            out[r, k], hi, lo = _next_double(hi, lo, inc_hi, inc_lo)
+        states[i, 0], states[i, 1] = hi, lo
+
+
+@njit(cache=True)
 def raw_rows(states, rows, out):
     """``out[r] = Generator_{rows[r]}.bit_generator.random_raw(out.shape[1])`` for every r, on
     ``states``."""
@@ -305,6 +317,22 @@ class RowGenerators(Sequence):
         return out
 
 
+def draw_random(
+    generators: Sequence[np.random.Generator], rows: np.ndarray, out: np.ndarray
+) -> np.ndarray:
+    """``generators[rows[r]].random(out=out[r])`` for every r: in one compiled call for
+    :class:`RowGenerators` (the rows' Generators stay behind, as after a noise draw), else one
+    NumPy call per row (the same numbers). ``rows`` (R,) valid row indices (intp), ``out``
+    (R, K) C-contiguous float64, not checked here (a reset's scenario draws)."""
+    if isinstance(generators, RowGenerators) and generators.compiled:
+        generators._load(rows)
+        random_rows(generators.states, rows, out)
+        return out
+    for block, i in zip(out, np.asarray(rows).tolist(), strict=True):
+        generators[i].random(out=block)
+    return out
+
+
 def draw_standard_normal(
     generators: Sequence[np.random.Generator], rows: np.ndarray, out: np.ndarray
 ) -> np.ndarray:
@@ -322,7 +350,9 @@ def draw_standard_normal(
 __all__ = [
     "RowGenerators",
     "TABLES",
+    "draw_random",
     "draw_standard_normal",
+    "random_rows",
     "raw_rows",
     "standard_normal_rows",
 ]

@@ -347,8 +347,8 @@ class Task:
         column = self._column() if start_column is None else start_column
         if self._fixed_scenarios is None:  # a generator: one table row per reset row
             name = self.config.scenario
-            chosen = [rngs[i] for i in rows.tolist()]
-            table = draw_tables(name, chosen, self.params.num_levels, self.config.random_duration)
+            duration = self.config.random_duration
+            table = draw_tables(name, rngs, self.params.num_levels, duration, rows=rows)
             self.batch.set_table(rows, table, GENERATED_CAPS, name, DESCRIPTIONS[name])
         batch = self.batch
         initial_level = batch.initial_level  # (N,) int64: read by the simulator at ``rows``

@@ -9,7 +9,13 @@ import numpy as np
 import pytest
 
 import dvsa_gym  # noqa: F401
-from dvsa_gym.generators import TABLES, RowGenerators, draw_standard_normal, raw_rows
+from dvsa_gym.generators import (
+    TABLES,
+    RowGenerators,
+    draw_random,
+    draw_standard_normal,
+    raw_rows,
+)
 
 pytestmark = pytest.mark.skipif(not TABLES, reason="numba does not ship NumPy's ziggurat tables")
 
@@ -28,6 +34,20 @@ def test_compiled_pcg64_outputs_are_numpys_raw_outputs():
     raw_rows(generators.states, rows, out)
     for i in rows:
         np.testing.assert_array_equal(out[i], reference[i].bit_generator.random_raw(4096))
+
+
+def test_compiled_uniforms_are_numpys_random_and_the_stream_goes_on_from_them():
+    """A reset's scenario uniforms, drawn in one compiled call for some rows, are what each
+    row's Generator.random would give, and the noise drawn after them follows on."""
+    generators, reference = _pair([3, 1, 4, 1 << 70])
+    rows = np.array([3, 1])
+    out = draw_random(generators, rows, np.empty((2, 41)))
+    for r, i in enumerate(rows):
+        np.testing.assert_array_equal(out[r], reference[i].random(41))
+    blocks = generators.standard_normal_rows(np.arange(4), np.empty((4, 8, 3)))
+    for i in range(4):
+        np.testing.assert_array_equal(blocks[i], reference[i].standard_normal((8, 3)))
+        assert generators[i].bit_generator.state == reference[i].bit_generator.state
 
 
 def test_compiled_standard_normals_are_numpys_including_the_wedges_and_the_tail():

@@ -15,6 +15,7 @@ from collections.abc import Sequence
 
 import numpy as np
 
+from dvsa_gym.generators import draw_random
 from dvsa_gym.scenarios import kernels, tables
 from dvsa_gym.scenarios.fields import _integer, _positive
 from dvsa_gym.scenarios.kernels import GENERATED_CAPS
@@ -73,21 +74,23 @@ def draw_tables(
     rngs: Sequence[np.random.Generator],
     num_levels: int = NUM_PAPER_LEVELS,
     duration: float = 2.0,
+    rows: np.ndarray | None = None,
 ) -> np.ndarray:
-    """One scenario of the generator ``name`` per Generator of ``rngs``, as rows of a scenario
-    table with capacities :data:`GENERATED_CAPS` (:mod:`dvsa_gym.scenarios.tables`): each
-    Generator gives one block of uniforms (``random(UNIFORMS)``), and one compiled call turns
-    the blocks into scenarios (:func:`dvsa_gym.scenarios.kernels.draw_rows`)."""
+    """One scenario of the generator ``name`` per Generator of ``rngs`` (or, with ``rows``
+    (R,) intp, of ``rngs[rows]``), as rows of a scenario table with capacities
+    :data:`GENERATED_CAPS` (:mod:`dvsa_gym.scenarios.tables`): each Generator gives one block of
+    uniforms (``random(UNIFORMS)``; a batch's :class:`~dvsa_gym.generators.RowGenerators` draws
+    them in one compiled call, :func:`~dvsa_gym.generators.draw_random`), and one compiled call
+    turns the blocks into scenarios (:func:`dvsa_gym.scenarios.kernels.draw_rows`)."""
     if name not in GENERATORS:
         raise ValueError(f"unknown scenario generator {name!r}; choose one of {list(GENERATORS)}")
     num_levels = _integer("num_levels", num_levels)
     if num_levels < 1:
         raise ValueError(f"num_levels must be >= 1, got {num_levels}")
     duration = _positive("duration", duration)
-    uniforms = np.empty((len(rngs), kernels.UNIFORMS))
-    for block, rng in zip(uniforms, rngs, strict=True):
-        rng.random(out=block)
-    table = np.empty((len(rngs), tables.layout(GENERATED_CAPS)[-1]))
+    rows = np.arange(len(rngs)) if rows is None else rows
+    uniforms = draw_random(rngs, rows, np.empty((rows.size, kernels.UNIFORMS)))
+    table = np.empty((rows.size, tables.layout(GENERATED_CAPS)[-1]))
     envelope = name == ENVELOPE_SCENARIO
     kernels.draw_rows(uniforms, num_levels, duration, _generator_constants(envelope), envelope,
                       table)  # fmt: skip
