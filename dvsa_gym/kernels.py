@@ -1114,28 +1114,48 @@ def _schedule_tile(
     windows,
     stop_column,
 ):
-    """The rows ``rows[first:first + SCHEDULE_TILE]`` of :func:`fill_schedules`."""
+    """The rows ``rows[first:first + SCHEDULE_TILE]`` of :func:`fill_schedules`, row by row (the
+    tile's columns, SCHEDULE_TILE x 8 bytes each, stay in cache): each row walks its level
+    requests and contact events in time order with one pointer each, and a side none of whose
+    disturbances is active in these columns is written as the zeros the sum would give."""
     initial_level, request_t, request_level = levels
     initial_contact, event_t, event_on = contacts
     motor_window, load_window, level_window, contact_window = windows
-    for c in range(first_column, min(stop_column, level_window.shape[0])):
-        for r in range(first, min(first + SCHEDULE_TILE, rows.shape[0])):
-            i = rows[r]
+    stop = min(stop_column, level_window.shape[0])
+    for r in range(first, min(first + SCHEDULE_TILE, rows.shape[0])):
+        i = rows[r]
+        level, request = initial_level[i], 0
+        on, event = initial_contact[i], 0
+        first_t = (window_start[i] + first_column) * control_period
+        last_t = (window_start[i] + stop - 1) * control_period
+        motor_active = _any_active(first_t, last_t, i, motor_disturbances)
+        load_active = _any_active(first_t, last_t, i, load_disturbances)
+        for c in range(first_column, stop):
             t = (window_start[i] + c) * control_period
-            level = initial_level[i]
-            for j in range(request_t.shape[0]):  # in time order (padded with inf)
-                if t < request_t[j, i]:
-                    break
-                level = request_level[j, i]
+            # the last request (event) with t_request <= t: in time order, padded with inf
+            while request < request_t.shape[0] and t >= request_t[request, i]:
+                level = request_level[request, i]
+                request += 1
             level_window[c, i] = level
-            on = initial_contact[i]
-            for j in range(event_t.shape[0]):  # in time order (padded with inf)
-                if t < event_t[j, i]:
-                    break
-                on = event_on[j, i]
+            while event < event_t.shape[0] and t >= event_t[event, i]:
+                on = event_on[event, i]
+                event += 1
             contact_window[c, i] = on
-            motor_window[c, i] = _disturbance_sum(t, i, motor_disturbances)
-            load_window[c, i] = _disturbance_sum(t, i, load_disturbances)
+            d_m = _disturbance_sum(t, i, motor_disturbances) if motor_active else 0.0
+            d_l = _disturbance_sum(t, i, load_disturbances) if load_active else 0.0
+            motor_window[c, i] = d_m
+            load_window[c, i] = d_l
+
+
+@register_jitable
+def _any_active(first_t, last_t, i, disturbances):
+    """Whether any of one side's disturbances (start, end, ...) of row i is active somewhere
+    in [first_t, last_t] (start <= last_t and end > first_t)."""
+    start, end = disturbances[0], disturbances[1]
+    for j in range(start.shape[0]):
+        if start[j, i] <= last_t and end[j, i] > first_t:
+            return True
+    return False
 
 
 @njit(cache=True, error_model="numpy")
@@ -1213,7 +1233,8 @@ def _reference_tile(
     window,
     stop_column,
 ):
-    """The rows ``rows[first:first + SCHEDULE_TILE]`` of :func:`fill_reference`."""
+    """The rows ``rows[first:first + SCHEDULE_TILE]`` of :func:`fill_reference`, row by row,
+    each walking its piece starts in time order with one pointer."""
     a0, a1, A, b0, b1, b2 = (
         coefficients[0],
         coefficients[1],
@@ -1223,11 +1244,12 @@ def _reference_tile(
         coefficients[5],
     )
     starts = piece_start.shape[0]
-    for c in range(first_column, min(stop_column, window.shape[0])):
-        for r in range(first, min(first + SCHEDULE_TILE, rows.shape[0])):
-            i = rows[r]
+    stop = min(stop_column, window.shape[0])
+    for r in range(first, min(first + SCHEDULE_TILE, rows.shape[0])):
+        i = rows[r]
+        k = 0  # the number of piece starts <= t (strictly increasing, padded with inf)
+        for c in range(first_column, stop):
             t = (window_start[i] + c) * control_period
-            k = 0  # the piece starts are strictly increasing (padded with inf)
             while k < starts and piece_start[k, i] <= t:
                 k += 1
             if A[i, k] != 0.0:

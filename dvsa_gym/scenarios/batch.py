@@ -73,6 +73,8 @@ class ScenarioBatch:
         # Coefficients (6, N, P + 1) of Eq. (S5); column 0 is the zero reference before the
         # first piece, so the piece index is the number of starts <= t.
         self._coefficients = np.zeros((_NUM_COEFFICIENTS, n, pieces + 1))
+        self._flat = [self._coefficients[i].reshape(-1) for i in range(_NUM_COEFFICIENTS)]
+        """Flat views of the coefficients, (N (P + 1),) each."""
         self._row_base = self._rows * (pieces + 1)
         # Per-step schedules are stored column-major, (width, N), for contiguous (N,) columns.
         self._request_t = np.full((requests, n), math.inf)
@@ -183,11 +185,15 @@ class ScenarioBatch:
 
     def _update_flags(self) -> None:
         """The schedule columns in use (from ``_flags``, which the writer keeps up to date)."""
-        c = self._coefficients
-        self._flat = [c[i].reshape(-1) for i in range(_NUM_COEFFICIENTS)]
-        in_use, used, sine = self._flags
+        in_use = self._flags[0]
         self._requests_in_use, self._events_in_use = int(in_use[0]), int(in_use[1])
-        self._disturbance_columns = {
+
+    @property
+    def _disturbance_columns(self) -> dict[str, list[tuple[int, bool]]]:
+        """Per side, the disturbance columns some row has used, each with whether it held a
+        sine (for the NumPy look-ups; the compiled refills loop over every column)."""
+        _, used, sine = self._flags
+        return {
             side: [(j, bool(sine[k, j])) for j in range(used.shape[1]) if used[k, j]]
             for k, side in enumerate(("motor", "load"))
         }
