@@ -103,15 +103,20 @@ def noise_rate(num_envs: int, block: int = 256, compiled: bool = True) -> float:
     """Env-steps/s that drawing the realistic sensors' noise alone allows: 3 float64 standard
     normals per row and step, each row from its own PCG64 Generator in blocks of ``block``
     steps, as ``Simulator._refill_noise`` does (the env cannot go faster than this): with
-    ``compiled``, all rows in one call of ``RowGenerators`` (what the env does), else one NumPy
-    ``standard_normal`` call per row (the same numbers)."""
+    ``compiled``, all rows in one call of ``RowGenerators`` straight into the (block, N, 3)
+    ring, on numba's threads from ``kernels.PARALLEL_MIN_ROWS`` rows (what the env does), else
+    one NumPy ``standard_normal`` call per row (the same numbers, not placed in a ring)."""
     rngs = [np.random.default_rng(i) for i in range(num_envs)]
-    blocks = np.empty((num_envs, block, 3))
     rows = np.arange(num_envs)
-    generators = RowGenerators(rngs) if compiled else rngs
-    draw_standard_normal(generators, rows, blocks)  # warm-up
+    if compiled:
+        generators, ring = RowGenerators(rngs), np.zeros((block, num_envs, 3))
+        draw = lambda: generators.standard_normal_ring(rows, ring, 0)  # noqa: E731
+    else:
+        blocks = np.empty((num_envs, block, 3))
+        draw = lambda: draw_standard_normal(rngs, rows, blocks)  # noqa: E731
+    draw()  # warm-up
     start = time.perf_counter()
-    draw_standard_normal(generators, rows, blocks)
+    draw()
     return num_envs * block / (time.perf_counter() - start)
 
 

@@ -166,17 +166,32 @@ def standard_normal_rows(states, rows, out):
         states[i, 0], states[i, 1] = hi, lo
 
 
+@njit(cache=True, inline="always")
+def _ring_row(states, i, ring, slot):
+    """Row i's block of :func:`standard_normal_ring_rows`."""
+    size = ring.shape[0]
+    hi, lo, inc_hi, inc_lo = states[i, 0], states[i, 1], states[i, 2], states[i, 3]
+    for k in range(size):
+        position = (slot + size - 1 - k) % size
+        for c in range(ring.shape[2]):
+            ring[position, i, c], hi, lo = _standard_normal(hi, lo, inc_hi, inc_lo)
+    states[i, 0], states[i, 1] = hi, lo
+
+
+@njit(cache=True)
+def standard_normal_ring_rows(states, rows, ring, slot):
+    """For every r, row i = rows[r] draws ``Generator_i.standard_normal((B, C))`` (C order) and
+    its entry k goes straight to ``ring[(slot + B - 1 - k) % B, i]`` of the (B, N, C) ring: the
+    layout :func:`dvsa_gym.kernels.place_noise` writes, without the block in between."""
+    for r in range(rows.shape[0]):
+        _ring_row(states, rows[r], ring, slot)
+
+
 @njit(cache=True, parallel=True)
-def standard_normal_rows_parallel(states, rows, out):
-    """:func:`standard_normal_rows`, its rows shared among numba's threads (each row's stream is
-    its own, so the numbers are the same)."""
-    flat = out.reshape(out.shape[0], -1)
+def standard_normal_ring_rows_parallel(states, rows, ring, slot):
+    """:func:`standard_normal_ring_rows`, its rows shared among numba's threads."""
     for r in prange(rows.shape[0]):
-        i = rows[r]
-        hi, lo, inc_hi, inc_lo = states[i, 0], states[i, 1], states[i, 2], states[i, 3]
-        for k in range(flat.shape[1]):
-            flat[r, k], hi, lo = _standard_normal(hi, lo, inc_hi, inc_lo)
-        states[i, 0], states[i, 1] = hi, lo
+        _ring_row(states, rows[r], ring, slot)
 
 
 @njit(cache=True)
@@ -305,15 +320,23 @@ class RowGenerators(Sequence):
             )
         return self._draw(rows, out)
 
+    def standard_normal_ring(self, rows: np.ndarray, ring: np.ndarray, slot: int) -> None:
+        """A block of ``ring.shape[0]`` x C standard normals for each of ``rows`` (R,) intp,
+        drawn straight into the (B, N, C) float64 ``ring`` as :func:`standard_normal_ring_rows`
+        lays it out (on numba's threads for many rows); not checked here (the simulator's
+        noise refills). Needs :attr:`compiled`."""
+        self._load(rows)
+        if rows.shape[0] >= kernels.PARALLEL_MIN_ROWS:
+            standard_normal_ring_rows_parallel(self.states, rows, ring, slot)
+        else:
+            standard_normal_ring_rows(self.states, rows, ring, slot)
+
     def _draw(self, rows: np.ndarray, out: np.ndarray) -> np.ndarray:
         """:meth:`standard_normal_rows` without the checks (rows (R,) intp, out (R, ...))."""
         if not self.compiled:
             return draw_standard_normal(list(self), rows, out)
         self._load(rows)
-        if rows.shape[0] >= kernels.PARALLEL_MIN_ROWS:
-            standard_normal_rows_parallel(self.states, rows, out)
-        else:
-            standard_normal_rows(self.states, rows, out)
+        standard_normal_rows(self.states, rows, out)
         return out
 
 
@@ -354,5 +377,6 @@ __all__ = [
     "draw_standard_normal",
     "random_rows",
     "raw_rows",
+    "standard_normal_ring_rows",
     "standard_normal_rows",
 ]

@@ -362,28 +362,15 @@ def place_noise(noise_ring, blocks, rows, slot):
     into ``noise_ring`` (B, N, 3): the block's entries are used last first, so entry B - 1 - j
     serves the j-th reading from now, which reads slot (slot + j) mod B. (Rows are copied in
     tiles of PLACE_TILE so that both sides of this transpose stay in cache.)"""
-    for first in range(0, rows.shape[0], PLACE_TILE):
-        _place_noise_tile(noise_ring, blocks, rows, slot, first)
-
-
-@njit(cache=True, parallel=True, error_model="numpy")
-def place_noise_parallel(noise_ring, blocks, rows, slot):
-    """:func:`place_noise`, its tiles shared among numba's threads."""
-    for tile in prange((rows.shape[0] + PLACE_TILE - 1) // PLACE_TILE):
-        _place_noise_tile(noise_ring, blocks, rows, slot, tile * PLACE_TILE)
-
-
-@njit(cache=True, error_model="numpy")
-def _place_noise_tile(noise_ring, blocks, rows, slot, first):
-    """The rows ``rows[first:first + PLACE_TILE]`` of :func:`place_noise`."""
     size = noise_ring.shape[0]
-    last = min(first + PLACE_TILE, rows.shape[0])
-    for j in range(size):
-        position = (slot + j) % size
-        for r in range(first, last):
-            i = rows[r]
-            for c in range(3):
-                noise_ring[position, i, c] = blocks[r, size - 1 - j, c]
+    for first in range(0, rows.shape[0], PLACE_TILE):
+        last = min(first + PLACE_TILE, rows.shape[0])
+        for j in range(size):
+            position = (slot + j) % size
+            for r in range(first, last):
+                i = rows[r]
+                for c in range(3):
+                    noise_ring[position, i, c] = blocks[r, size - 1 - j, c]
 
 
 @njit(cache=True, error_model="numpy")

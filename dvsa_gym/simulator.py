@@ -28,7 +28,7 @@ import numpy as np
 
 from dvsa_gym import dynamics, kernels
 from dvsa_gym.dynamics import TH_M, W_L
-from dvsa_gym.generators import draw_standard_normal
+from dvsa_gym.generators import RowGenerators, draw_standard_normal
 from dvsa_gym.params import DVSAParams, NonIdealities, randomized
 
 ROW_PLANT_FIELDS = (
@@ -238,7 +238,7 @@ class Simulator:
         n = self.num_envs
         rows = np.arange(n) if mask is None else np.flatnonzero(np.asarray(mask, dtype=bool))
         # a few rows of a partial reset: index, not mask, and read only those rows
-        level = np.broadcast_to(np.asarray(initial_level, dtype=np.intp), (n,))[rows]
+        level = _at_rows(initial_level, n, rows, np.intp)
         if level.size and (level.min() < 0 or level.max() >= self.params.num_levels):
             raise ValueError(
                 f"initial_level must be in [0, {self.params.num_levels - 1}], got {level}"
@@ -246,7 +246,7 @@ class Simulator:
         self.state[rows] = 0.0
         self.level[rows] = level
         self.target[rows] = level
-        self.contact[rows] = np.broadcast_to(np.asarray(initial_contact, dtype=bool), (n,))[rows]
+        self.contact[rows] = _at_rows(initial_contact, n, rows, bool)
         for array in (self.switch_elapsed, self.contact_angle, self.pending_command,
                       self.motor_torque, self.time):  # fmt: skip
             array[rows] = 0.0
@@ -378,18 +378,21 @@ class Simulator:
     # ------------------------------------------------------------------ sensors
     def _refill_noise(self, rngs: Sequence[np.random.Generator]) -> None:
         """Before a reading: draw a fresh block of NOISE_BLOCK x 3 standard normals for every
-        row that used up its block, row i from ``rngs[i]`` (all rows in one compiled call for
-        :class:`~dvsa_gym.generators.RowGenerators`, else one Generator call per block:
-        :func:`dvsa_gym.generators.draw_standard_normal`), and put it in the ring
-        (:func:`dvsa_gym.kernels.place_noise`)."""
+        row that used up its block, row i from ``rngs[i]``, into the ring: straight in, all rows
+        in one compiled call, for :class:`~dvsa_gym.generators.RowGenerators`
+        (:meth:`~dvsa_gym.generators.RowGenerators.standard_normal_ring`), else one Generator
+        call per block (:func:`dvsa_gym.generators.draw_standard_normal`) put in place by
+        :func:`dvsa_gym.kernels.place_noise`."""
         if not self._noise_due:
             return
         rows = np.flatnonzero(self._noise_left == 0)
-        blocks = np.empty((rows.size, self.NOISE_BLOCK, 3))
-        draw_standard_normal(rngs, rows, blocks)
-        parallel = rows.size >= kernels.PARALLEL_MIN_ROWS
-        place = kernels.place_noise_parallel if parallel else kernels.place_noise
-        place(self._noise_ring, blocks, rows, self._readings % self.NOISE_BLOCK)
+        slot = self._readings % self.NOISE_BLOCK
+        if isinstance(rngs, RowGenerators) and rngs.compiled:  # straight into the ring
+            rngs.standard_normal_ring(rows, self._noise_ring, slot)
+        else:
+            blocks = np.empty((rows.size, self.NOISE_BLOCK, 3))
+            draw_standard_normal(rngs, rows, blocks)
+            kernels.place_noise(self._noise_ring, blocks, rows, slot)
         self._noise_left[rows] = self.NOISE_BLOCK
         self._noise_due = False
 
@@ -427,6 +430,13 @@ RANDOMIZE_CHUNK = 32
 """Rows whose randomized plants are discretized together (their A and B, 2 MiB, stay in cache)."""
 _MEASUREMENT_COLUMNS = np.arange(5)
 """Columns of :meth:`Simulator.measure`'s (N, 5) buffer, in :class:`Measurement`'s order."""
+
+
+def _at_rows(value: np.ndarray | float, n: int, rows: np.ndarray, dtype: type) -> np.ndarray:
+    """``value`` (a scalar or (n,)) at ``rows``, as ``dtype``: only those rows are read."""
+    if isinstance(value, np.ndarray) and value.shape == (n,):
+        return value[rows].astype(dtype, copy=False)
+    return np.broadcast_to(np.asarray(value, dtype=dtype), (n,))[rows]
 
 
 def per_row(value: np.ndarray | float, n: int, dtype: type) -> np.ndarray:

@@ -90,6 +90,11 @@ class ScenarioBatch:
             }
             for side in ("motor", "load")
         }
+        names = ("start", "end", "amplitude", "omega", "phase")
+        self._disturbance_sides = tuple(
+            tuple(self._disturbance[side][k] for k in names) for side in ("motor", "load")
+        )
+        """(motor, load), each (start, end, amplitude, omega, phase): the kernels' order."""
         # The most requests and events of any row, and which disturbance columns (per side)
         # some row has used and which held a sine, updated by every write (a column stays
         # flagged once used: an unused flagged column only costs time, it adds exact zeros).
@@ -144,6 +149,10 @@ class ScenarioBatch:
             self._names[row] = names
 
     def _row_indices(self, rows: np.ndarray | Sequence[int]) -> np.ndarray:
+        if isinstance(rows, np.ndarray) and rows.dtype == np.intp and rows.ndim == 1:
+            if rows.size and (rows.min() < 0 or rows.max() >= self.num_envs):  # a reset's rows
+                raise ValueError(f"rows must be in [0, {self.num_envs - 1}], got {rows}")
+            return rows
         rows = np.asarray(rows)
         if rows.dtype == bool:
             if rows.shape != (self.num_envs,):
@@ -167,8 +176,6 @@ class ScenarioBatch:
                 rows, table = self._rows, self._table
         if rows is not self._rows:
             self._table[rows] = table
-        d = self._disturbance
-        names = ("start", "end", "amplitude", "omega", "phase")
         scenario_kernels.write_rows(
             np.ascontiguousarray(rows, dtype=np.intp),
             np.ascontiguousarray(table),
@@ -178,7 +185,7 @@ class ScenarioBatch:
             self._coefficients,
             (self._request_t, self._request_level),
             (self._event_t, self._event_on),
-            tuple(tuple(d[side][k] for k in names) for side in ("motor", "load")),
+            self._disturbance_sides,
             self._flags,
         )
         self._update_flags()
@@ -384,8 +391,7 @@ class ScenarioBatch:
         compiled pass, the same numbers)."""
         from dvsa_gym import kernels
 
-        names = ("start", "end", "amplitude", "omega", "phase")
-        sides = [tuple(self._disturbance[side][k] for k in names) for side in ("motor", "load")]
+        sides = self._disturbance_sides
         rows = np.ascontiguousarray(rows, dtype=np.intp)
         parallel = rows.size >= kernels.PARALLEL_MIN_ROWS
         (kernels.fill_schedules_parallel if parallel else kernels.fill_schedules)(
