@@ -107,11 +107,23 @@ def training_env_rate(steps: int = 3000) -> None:
         print(f"train.py's training envs, {label}: {steps * env.num_envs / best:,.0f} decisions/s")
 
 
+def _best_seconds(call, repeat: int) -> float:
+    """Seconds per call of ``call``: the best of 5 runs of ``repeat`` calls."""
+    import time
+
+    best = math.inf
+    for _ in range(5):
+        t0 = time.perf_counter()
+        for _ in range(repeat):
+            call()
+        best = min(best, (time.perf_counter() - t0) / repeat)
+    return best
+
+
 def window_refill(num_envs: int = 4096, repeat: int = 10) -> None:
     """One frontier refill of every row (FILL_CHUNK columns), timed alone, best of 5 x
     ``repeat``: the reference (with the preview beyond) and the schedules, per refill and per
     sample."""
-    import time
 
     from dvsa_gym.task import FILL_CHUNK
 
@@ -129,12 +141,7 @@ def window_refill(num_envs: int = 4096, repeat: int = 10) -> None:
         ),
     }  # fmt: skip
     for name, call in calls.items():
-        best = math.inf
-        for _ in range(5):
-            t0 = time.perf_counter()
-            for _ in range(repeat):
-                call()
-            best = min(best, (time.perf_counter() - t0) / repeat)
+        best = _best_seconds(call, repeat)
         per_sample = 1e9 * best / (num_envs * FILL_CHUNK)
         print(f"window refill, N = {num_envs}, {FILL_CHUNK} columns: {name} {1e3 * best:.2f} ms "
               f"({per_sample:.1f} ns per sample)")  # fmt: skip
@@ -144,7 +151,6 @@ def fused_step(num_envs: int = 4096, repeat: int = 1000) -> None:
     """The fused step kernel (step, observation and truth of every row, one compiled call) on
     one thread and on every numba thread (docs/env.md, "Threads"), best of 5 x ``repeat``, with
     no refill, reset or noise draw in between: the kernel's own cost per step."""
-    import time
 
     import numba
 
@@ -175,12 +181,7 @@ def fused_step(num_envs: int = 4096, repeat: int = 1000) -> None:
     }
     for name, call in calls.items():
         call()
-        best = math.inf
-        for _ in range(5):
-            t0 = time.perf_counter()
-            for _ in range(repeat):
-                call()
-            best = min(best, (time.perf_counter() - t0) / repeat)
+        best = _best_seconds(call, repeat)
         print(f"fused step, N = {num_envs}, {name}: {1e6 * best:.0f} us per step")
 
 
