@@ -6,7 +6,8 @@ run at N = 4096 with random actions, with the rows reset per step, and of the tr
 
 It ends with timings, not profiled: the training envs' decisions/s plain and with
 ``--reward-baseline`` (Eq. RL10), one frontier refill of the scenario windows at N = 4096, and
-the fused step kernel at N = 4096 on one thread and on numba's threads.
+the fused step kernel at N = 4096 on one thread and on numba's threads, and the env at
+N = 512 ... 4096 on the serial and on the threaded kernels.
 
 The rates themselves come from ``benchmarks/env_speed.py``; this prints the top functions by own
 time, with their own and cumulative time per (vector) step.
@@ -185,9 +186,45 @@ def fused_step(num_envs: int = 4096, repeat: int = 1000) -> None:
         print(f"fused step, N = {num_envs}, {name}: {1e6 * best:.0f} us per step")
 
 
+def thread_threshold(sizes: tuple[int, ...] = (512, 1024, 2048, 4096)) -> None:
+    """The native vector env's steps/s with random actions at each N, on the serial kernels and
+    on the threaded ones (``kernels.PARALLEL_MIN_ROWS`` forced either way): where the threads
+    start to pay (docs/env.md, "Threads"). One process, so compare within a line."""
+    import time
+
+    from dvsa_gym import kernels
+
+    default = kernels.PARALLEL_MIN_ROWS
+    for num_envs in sizes:
+        rates = {}
+        for label, threshold in (("serial", 1 << 30), ("threads", 1)):
+            kernels.PARALLEL_MIN_ROWS = threshold  # read when the env is built
+            env = gym.make_vec(
+                "DVSA-Torque-v0", num_envs=num_envs, vectorization_mode="vector_entry_point"
+            )
+            env.action_space.seed(0)
+            env.reset(seed=0)
+            actions = [env.action_space.sample() for _ in range(16)]
+            for i in range(50):
+                env.step(actions[i % 16])
+            steps = max(2000, 4_000_000 // num_envs)
+            t0 = time.perf_counter()
+            for i in range(steps):
+                env.step(actions[i % 16])
+            rates[label] = steps * num_envs / (time.perf_counter() - t0)
+            env.close()
+        kernels.PARALLEL_MIN_ROWS = default
+        print(
+            f"N = {num_envs}: serial {rates['serial'] / 1e6:.2f}M, threads "
+            f"{rates['threads'] / 1e6:.2f}M env-steps/s (default: "
+            f"{'threads' if num_envs >= default else 'serial'})"
+        )
+
+
 if __name__ == "__main__":
     vector_long()
     training_envs()
     training_env_rate()
     window_refill()
     fused_step()
+    thread_threshold()

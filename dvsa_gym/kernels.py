@@ -64,10 +64,10 @@ TRANSPOSE_TILE = 64
 """Tile edge of :func:`transpose_into` (64 x 64 doubles = 32 KiB)."""
 SCHEDULE_TILE = 128
 """Rows per tile in :func:`fill_schedules` (their ~20 schedule columns, 20 KiB, stay in L1)."""
-PARALLEL_MIN_ROWS = 1024
+PARALLEL_MIN_ROWS = 2048
 """Batches of at least this many rows step, observe and refill on numba's threads (the
-``*_parallel`` kernels, docs/env.md "Threads"): below it a parallel launch (a few µs) costs more
-than it saves. Each row's arithmetic is the same either way, so the numbers are too."""
+``*_parallel`` kernels, docs/env.md "Threads", where the choice is measured). Each row's
+arithmetic is the same either way, so the numbers are too."""
 SWITCH_DONE_TOLERANCE = 1e-12
 """[s] a switch ends when its elapsed time reaches switch_duration within this rounding slack."""
 
