@@ -6,8 +6,9 @@ run at N = 4096 with random actions, with the rows reset per step, and of the tr
 
 It ends with timings, not profiled: the training envs' decisions/s plain and with
 ``--reward-baseline`` (Eq. RL10), one frontier refill of the scenario windows at N = 4096, and
-the fused step kernel at N = 4096 on one thread and on numba's threads, and the env at
-N = 512 ... 4096 on the serial and on the threaded kernels.
+the fused step kernel at N = 4096 on one thread and on numba's threads, the parts of the long
+run's step timed around their calls, and the env at N = 512 ... 4096 on the serial and on the
+threaded kernels.
 
 The rates themselves come from ``benchmarks/env_speed.py``; this prints the top functions by own
 time, with their own and cumulative time per (vector) step.
@@ -186,6 +187,48 @@ def fused_step(num_envs: int = 4096, repeat: int = 1000) -> None:
         print(f"fused step, N = {num_envs}, {name}: {1e6 * best:.0f} us per step")
 
 
+def timed_parts(num_envs: int = 4096, steps: int = 3000) -> None:
+    """The native vector env's long run with random actions, each part of its step timed
+    around its call (not profiled, so the parts cost what they cost in the run): the fused
+    kernel, the restarting rows' resets, the noise refills, the window-frontier refills and
+    ``info``, in µs per step over ``steps`` steps from the first reset."""
+    import time
+
+    env = gym.make_vec("DVSA-Torque-v0", num_envs=num_envs, vectorization_mode="vector_entry_point")
+    env.action_space.seed(0)
+    env.reset(seed=0)
+    actions = [env.action_space.sample() for _ in range(16)]
+    for i in range(5):
+        env.step(actions[i])
+    task = env.unwrapped.task
+    seconds: dict[str, float] = {}
+
+    def timed(owner: object, name: str, label: str) -> None:
+        call = getattr(owner, name)
+
+        def wrapper(*args, **kwargs):
+            t0 = time.perf_counter()
+            out = call(*args, **kwargs)
+            seconds[label] = seconds.get(label, 0.0) + time.perf_counter() - t0
+            return out
+
+        setattr(owner, name, wrapper)  # on the instance: the class is left alone
+
+    for owner, name, label in (
+        (env, "step", "whole step"),
+        (task, "_step_observe_kernel", "fused kernel"),
+        (task, "reset", "resets"),
+        (task.sim, "_refill_noise", "noise"),
+        (task, "_advance_frontier", "frontier refills"),
+        (task, "info", "info"),
+    ):
+        timed(owner, name, label)
+    for i in range(steps):
+        env.step(actions[i % 16])
+    parts = ", ".join(f"{label} {1e6 * s / steps:.0f}" for label, s in seconds.items())
+    print(f"native vector env, N = {num_envs}, {steps} steps, us per step: {parts}")
+
+
 def thread_threshold(sizes: tuple[int, ...] = (512, 1024, 2048, 4096)) -> None:
     """The native vector env's steps/s with random actions at each N, on the serial kernels and
     on the threaded ones (``kernels.PARALLEL_MIN_ROWS`` forced either way): where the threads
@@ -227,4 +270,5 @@ if __name__ == "__main__":
     training_env_rate()
     window_refill()
     fused_step()
+    timed_parts()
     thread_threshold()
