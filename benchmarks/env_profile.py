@@ -44,13 +44,20 @@ def _print_top(profile: cProfile.Profile, steps: int) -> None:
         )
 
 
-def vector_long(num_envs: int = 4096) -> None:
+def _random_action_env(num_envs: int) -> tuple[gym.vector.VectorEnv, list]:
+    """The native vector env reset with seed 0, 16 pre-sampled random actions, and 5 warm-up
+    steps taken (numba's compilation or cache load is not timed)."""
     env = gym.make_vec("DVSA-Torque-v0", num_envs=num_envs, vectorization_mode="vector_entry_point")
     env.action_space.seed(0)
     env.reset(seed=0)
     actions = [env.action_space.sample() for _ in range(16)]
     for i in range(5):
         env.step(actions[i])
+    return env, actions
+
+
+def vector_long(num_envs: int = 4096) -> None:
+    env, actions = _random_action_env(num_envs)
     resets = []
     profile = cProfile.Profile()
     profile.enable()
@@ -194,12 +201,7 @@ def timed_parts(num_envs: int = 4096, steps: int = 3000) -> None:
     ``info``, in µs per step over ``steps`` steps from the first reset."""
     import time
 
-    env = gym.make_vec("DVSA-Torque-v0", num_envs=num_envs, vectorization_mode="vector_entry_point")
-    env.action_space.seed(0)
-    env.reset(seed=0)
-    actions = [env.action_space.sample() for _ in range(16)]
-    for i in range(5):
-        env.step(actions[i])
+    env, actions = _random_action_env(num_envs)
     task = env.unwrapped.task
     seconds: dict[str, float] = {}
 
