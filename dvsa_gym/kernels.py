@@ -74,8 +74,10 @@ SWITCH_DONE_TOLERANCE = 1e-12
 
 def parallel_tiles(num_rows: int) -> int:
     """Row tiles of a ``*_parallel`` kernel over ``num_rows`` rows: one per numba thread
-    (``numba.get_num_threads()``, read at each call, so ``numba.set_num_threads`` applies)."""
-    return max(1, min(numba.get_num_threads(), num_rows))
+    (``numba.get_num_threads()``, read at each call, so ``numba.set_num_threads`` applies), but
+    no tile under ``PARALLEL_MIN_ROWS // 2`` rows (the smallest tile that paid here, docs/env.md
+    "Threads"), so a machine with many cores does not split a batch into slivers."""
+    return max(1, min(numba.get_num_threads(), num_rows // max(1, PARALLEL_MIN_ROWS // 2)))
 
 
 # ------------------------------------------------------------------- scalar helpers (per row)

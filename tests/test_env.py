@@ -259,6 +259,18 @@ def test_the_threaded_kernels_give_the_numbers_of_the_serial_ones(monkeypatch, a
         np.testing.assert_array_equal(a, b)
 
 
+def test_threaded_kernels_take_one_tile_per_thread_and_no_tile_under_half_the_threshold(
+    monkeypatch,
+):
+    monkeypatch.setattr(kernels.numba, "get_num_threads", lambda: 64)
+    half = kernels.PARALLEL_MIN_ROWS // 2
+    assert kernels.parallel_tiles(4 * half) == 4  # 64 threads, but tiles of >= half rows
+    assert kernels.parallel_tiles(200 * half) == 64  # one per thread
+    assert kernels.parallel_tiles(1) == 1
+    monkeypatch.setattr(kernels.numba, "get_num_threads", lambda: 1)
+    assert kernels.parallel_tiles(200 * half) == 1
+
+
 def test_rows_reset_at_different_times_equal_single_envs_across_window_refills():
     """A row reset mid-episode starts its new episode in the middle of the shared scenario
     window; over 2600 steps (two window refills) every row still equals a single env."""
