@@ -271,6 +271,19 @@ def test_vector_time_limit_truncates_like_gymnasium_time_limit(env_id):
         assert truncated.all() == (step == 7)
 
 
+def test_vector_time_limit_starts_counting_again_after_the_next_step_autoreset():
+    """Truncated at step 7; step 8 is the autoreset (reward 0, nothing ended), and the new
+    episode is truncated 7 steps later, at step 15."""
+    vec = gym.make_vec("DVSA-Torque-v0", num_envs=3, max_episode_steps=7, **SHORT)
+    vec.reset(seed=0)
+    for step in range(1, 17):
+        _, reward, terminated, truncated, info = vec.step(vector_action("DVSA-Torque-v0", 3))
+        assert not terminated.any()
+        assert truncated.all() == (step in (7, 15)) and truncated.any() == truncated.all()
+        if step in (8, 16):
+            assert (reward == 0.0).all() and (info["time_s"] == 0.0).all()
+
+
 def test_continuous_id_is_the_raw_task_with_the_scenario_s_stiffness():
     """DVSA-TorqueContinuous-v0 equals FollowScenarioStiffness on DVSA-Torque-v0, bit for bit."""
     kwargs = {"nonidealities": "training", "random_duration": 0.05}
