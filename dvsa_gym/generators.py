@@ -326,7 +326,7 @@ class RowGenerators(Sequence):
         lays it out (on numba's threads for many rows); not checked here (the simulator's
         noise refills). Needs :attr:`compiled`."""
         self._load(rows)
-        if rows.shape[0] >= kernels.PARALLEL_MIN_ROWS:
+        if kernels.threaded(rows.shape[0]):
             standard_normal_ring_rows_parallel(self.states, rows, ring, slot)
         else:
             standard_normal_ring_rows(self.states, rows, ring, slot)

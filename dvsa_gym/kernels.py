@@ -72,6 +72,12 @@ SWITCH_DONE_TOLERANCE = 1e-12
 """[s] a switch ends when its elapsed time reaches switch_duration within this rounding slack."""
 
 
+def threaded(num_rows: int) -> bool:
+    """Whether a batch of ``num_rows`` rows runs the ``*_parallel`` kernels (the one place the
+    rule is: at least ``PARALLEL_MIN_ROWS`` rows, read at each call)."""
+    return num_rows >= PARALLEL_MIN_ROWS
+
+
 def parallel_tiles(num_rows: int) -> int:
     """Row tiles of a ``*_parallel`` kernel over ``num_rows`` rows: one per numba thread
     (``numba.get_num_threads()``, read at each call, so ``numba.set_num_threads`` applies), but

@@ -305,7 +305,7 @@ class Task:
             REFUSAL_WEIGHT,
             WORST_STEP_REWARD,
         )
-        parallel = num_envs >= kernels.PARALLEL_MIN_ROWS
+        parallel = kernels.threaded(num_envs)
         self._parallel = parallel
         self._step_kernel = kernels.step_episodes_parallel if parallel else kernels.step_episodes
         self._observe_kernel = (
@@ -314,8 +314,8 @@ class Task:
         self._step_observe_kernel = (
             kernels.step_observe_episodes_parallel if parallel else kernels.step_observe_episodes
         )
-        """The compiled step, observation and fused kernels: on numba's threads from
-        ``kernels.PARALLEL_MIN_ROWS`` rows on (the same numbers)."""
+        """The compiled step, observation and fused kernels: on numba's threads for a batch
+        that ``kernels.threaded`` (the same numbers)."""
         self._deflection_limit = float(self.params.deflection_limit)
         self._joint_torque_limit = float(self.params.joint_torque_limit)
 

@@ -393,7 +393,7 @@ class ScenarioBatch:
 
         sides = self._disturbance_sides
         rows = np.ascontiguousarray(rows, dtype=np.intp)
-        parallel = rows.size >= kernels.PARALLEL_MIN_ROWS
+        parallel = kernels.threaded(rows.size)
         (kernels.fill_schedules_parallel if parallel else kernels.fill_schedules)(
             rows,
             int(first_column),
@@ -423,7 +423,7 @@ class ScenarioBatch:
         from dvsa_gym import kernels
 
         rows = np.ascontiguousarray(rows, dtype=np.intp)
-        parallel = rows.size >= kernels.PARALLEL_MIN_ROWS
+        parallel = kernels.threaded(rows.size)
         (kernels.fill_reference_parallel if parallel else kernels.fill_reference)(
             rows,
             int(first_column),
