@@ -60,6 +60,7 @@ sys.path.insert(0, str(Path(__file__).resolve().parents[1]))  # train.py, agents
 
 import agents.residual  # noqa: E402, F401  (registers DVSA-TorqueResidual-v0)
 import dvsa_gym  # noqa: E402, F401  (registers DVSA-Torque-v0)
+from dvsa_gym import kernels  # noqa: E402
 from dvsa_gym.generators import RowGenerators, draw_standard_normal  # noqa: E402
 
 VECTOR_SIZES = (1, 64, 1024, 4096)
@@ -104,13 +105,15 @@ def noise_rate(num_envs: int, block: int = 256, compiled: bool = True) -> float:
     normals per row and step, each row from its own PCG64 Generator in blocks of ``block``
     steps, as ``Simulator._refill_noise`` does (the env cannot go faster than this): with
     ``compiled``, all rows in one call of ``RowGenerators`` straight into the (block, N, 3)
-    ring, on numba's threads from ``kernels.PARALLEL_MIN_ROWS`` rows (what the env does), else
-    one NumPy ``standard_normal`` call per row (the same numbers, not placed in a ring)."""
+    ring, on numba's threads in a batch of ``kernels.PARALLEL_MIN_ROWS`` rows or more (what the
+    env does), else one NumPy ``standard_normal`` call per row (the same numbers, not placed in
+    a ring)."""
     rngs = [np.random.default_rng(i) for i in range(num_envs)]
     rows = np.arange(num_envs)
     if compiled:
         generators, ring = RowGenerators(rngs), np.zeros((block, num_envs, 3))
-        draw = lambda: generators.standard_normal_ring(rows, ring, 0)  # noqa: E731
+        threaded = kernels.threaded(num_envs)
+        draw = lambda: generators.standard_normal_ring(rows, ring, 0, threaded)  # noqa: E731
     else:
         blocks = np.empty((num_envs, block, 3))
         draw = lambda: draw_standard_normal(rngs, rows, blocks)  # noqa: E731

@@ -28,8 +28,6 @@ from llvmlite import ir
 from numba import njit, prange, types
 from numba.extending import intrinsic
 
-from dvsa_gym import kernels
-
 try:  # NumPy's ziggurat tables, as numba mirrors them (numba.np.random, NumPy's Generator API)
     from numba.np.random._constants import (
         fi_double,
@@ -320,13 +318,16 @@ class RowGenerators(Sequence):
             )
         return self._draw(rows, out)
 
-    def standard_normal_ring(self, rows: np.ndarray, ring: np.ndarray, slot: int) -> None:
+    def standard_normal_ring(
+        self, rows: np.ndarray, ring: np.ndarray, slot: int, threaded: bool = False
+    ) -> None:
         """A block of ``ring.shape[0]`` x C standard normals for each of ``rows`` (R,) intp,
         drawn straight into the (B, N, C) float64 ``ring`` as :func:`standard_normal_ring_rows`
-        lays it out (on numba's threads for many rows); not checked here (the simulator's
-        noise refills). Needs :attr:`compiled`."""
+        lays it out, on numba's threads if ``threaded`` (the rows are shared among them: each
+        row's block is hundreds of draws, so even a few rows pay); not checked here (the
+        simulator's noise refills). Needs :attr:`compiled`."""
         self._load(rows)
-        if kernels.threaded(rows.shape[0]):
+        if threaded:
             standard_normal_ring_rows_parallel(self.states, rows, ring, slot)
         else:
             standard_normal_ring_rows(self.states, rows, ring, slot)

@@ -388,7 +388,9 @@ class Simulator:
         rows = np.flatnonzero(self._noise_left == 0)
         slot = self._readings % self.NOISE_BLOCK
         if isinstance(rngs, RowGenerators) and rngs.compiled:  # straight into the ring
-            rngs.standard_normal_ring(rows, self._noise_ring, slot)
+            # a threaded batch refills ~N / 256 rows a step, each 768 draws: threads pay
+            threaded = kernels.threaded(self.num_envs)
+            rngs.standard_normal_ring(rows, self._noise_ring, slot, threaded)
         else:
             blocks = np.empty((rows.size, self.NOISE_BLOCK, 3))
             draw_standard_normal(rngs, rows, blocks)
