@@ -7,8 +7,8 @@ run at N = 4096 with random actions, with the rows reset per step, and of the tr
 It ends with timings, not profiled: the training envs' decisions/s plain and with
 ``--reward-baseline`` (Eq. RL10), one frontier refill of the scenario windows at N = 4096, and
 the fused step kernel at N = 4096 on one thread and on numba's threads, the parts of the long
-run's step timed around their calls, and the env at N = 512 ... 4096 on the serial and on the
-threaded kernels.
+run's step timed around their calls, the fused kernel against its three passes, and the env
+at N = 512 ... 4096 on the serial and on the threaded kernels.
 
 The rates themselves come from ``benchmarks/env_speed.py``; this prints the top functions by own
 time, with their own and cumulative time per (vector) step.
@@ -37,7 +37,8 @@ def _print_top(profile: cProfile.Profile, steps: int) -> None:
     stats = pstats.Stats(profile)
     rows = sorted(stats.stats.items(), key=lambda item: item[1][2], reverse=True)[:TOP]  # type: ignore[attr-defined]
     for (path, line, name), (calls, _, own, cumulative, _) in rows:
-        where = f"{path.rsplit('/', 2)[-2]}/{path.rsplit('/', 1)[-1]}:{line}({name})"
+        parts = path.rsplit("/", 2)  # a built-in has no folder ("~")
+        where = f"{'/'.join(parts[-2:])}:{line}({name})" if len(parts) > 1 else f"{path}({name})"
         print(
             f"  own {1e3 * own / steps:6.3f}, cumulative {1e3 * cumulative / steps:6.3f} ms per "
             f"step   {calls:6d} calls   {where}"
@@ -231,6 +232,61 @@ def timed_parts(num_envs: int = 4096, steps: int = 3000) -> None:
     print(f"native vector env, N = {num_envs}, {steps} steps, us per step: {parts}")
 
 
+def kernel_parts(num_envs: int = 4096, rounds: int = 8, steps: int = 250) -> None:
+    """The fused kernel's passes in the long run, in one process: rounds of ``steps`` steps
+    alternate between the fused kernel and the three split kernels that give its numbers
+    (:func:`~dvsa_gym.kernels.step_episodes_parallel` = physics and reward,
+    :func:`~dvsa_gym.kernels.observe_episodes_parallel` = sensors and observation,
+    :func:`~dvsa_gym.kernels.episode_truth` = the truth, serial), each timed around its call,
+    so that both see the same resets and refills; the first round of each is not counted. In
+    µs per step."""
+    import time
+
+    from dvsa_gym import kernels
+
+    env, actions = _random_action_env(num_envs)
+    task = env.unwrapped.task
+    fused = task._step_observe_kernel
+    seconds = dict.fromkeys(("fused", "step", "observe", "truth"), 0.0)
+
+    def timed(label, call, *arguments):
+        t0 = time.perf_counter()
+        out = call(*arguments)
+        seconds[label] += time.perf_counter() - t0
+        return out
+
+    def split(*a):  # the arguments of step_observe_episodes_parallel, in its order
+        (motor, level, column, episodes, windows, contact_events, deflection_limit,
+         torque_limit, weights, reward, terminated, truncated, frozen, obs, offsets,
+         reference_columns, entry_columns, truth, joints, noise, tables, constants, tiles) = a
+        timed("step", kernels.step_episodes_parallel, motor, level, column, episodes, windows,
+              contact_events, deflection_limit, torque_limit, weights, reward, terminated,
+              truncated, frozen, joints, tables, constants, tiles)
+        exhausted = timed("observe", kernels.observe_episodes_parallel, obs, column + 1,
+                          episodes[3], windows[0], offsets, reference_columns, entry_columns,
+                          joints, noise, tables, constants, tiles)
+        timed("truth", kernels.episode_truth, truth, column + 1, windows[0], joints, tables,
+              constants)
+        return exhausted  # fmt: skip
+
+    task._step_observe_kernel = split  # on the instance: the class is left alone
+    if not kernels.threaded(num_envs):
+        print(f"kernel parts: N = {num_envs} runs the serial kernels, not timed")
+        return
+    taken = 0
+    for round_ in range(rounds):
+        for kernel in (lambda *a: timed("fused", fused, *a), split):
+            task._step_observe_kernel = kernel
+            for _ in range(steps):
+                env.step(actions[taken % 16])
+                taken += 1
+        if round_ == 0:
+            seconds = dict.fromkeys(seconds, 0.0)
+    counted = (rounds - 1) * steps
+    parts = ", ".join(f"{label} {1e6 * s / counted:.0f}" for label, s in seconds.items())
+    print(f"fused kernel and its passes, N = {num_envs}, us per step: {parts}")
+
+
 def thread_threshold(sizes: tuple[int, ...] = (512, 1024, 2048, 4096)) -> None:
     """The native vector env's steps/s with random actions at each N, on the serial kernels and
     on the threaded ones (``kernels.PARALLEL_MIN_ROWS`` forced either way): where the threads
@@ -273,4 +329,5 @@ if __name__ == "__main__":
     window_refill()
     fused_step()
     timed_parts()
+    kernel_parts()
     thread_threshold()

@@ -782,9 +782,16 @@ def episode_truth(out, column, reference, joints, tables, constants):
 @njit(cache=True, error_model="numpy")
 def truth_rows(lo, hi, out, column, reference, joints, tables, constants):
     """:func:`episode_truth` of the rows lo <= i < hi."""
+    true_torque_rows(lo, hi, out[:3], joints, tables, constants)
+    truth_rest_rows(lo, hi, out, column, reference, joints)
+
+
+@njit(cache=True, error_model="numpy")
+def truth_rest_rows(lo, hi, out, column, reference, joints):
+    """Rows 3-5 of :func:`episode_truth` (time, reference, applied motor torque) of the rows
+    lo <= i < hi."""
     lo, hi = np.uintp(lo), np.uintp(hi)  # unsigned indices (module docstring)
     motor_torque, time = joints[7], joints[9]
-    true_torque_rows(lo, hi, out[:3], joints, tables, constants)
     for i in range(lo, hi):
         out[3, i] = time[i]
         out[4, i] = reference[column, i]
@@ -1296,7 +1303,7 @@ def step_observe_episodes(
     no window refill falls between them). Returns how many rows used up their noise block."""
     n = motor_action.shape[0]
     check_levels(level_request, constants[3])
-    command, scratch = np.empty(n), np.empty((3, n))
+    command = np.empty(n)
     return step_observe_rows(
         0,
         n,
@@ -1319,7 +1326,6 @@ def step_observe_episodes(
         entry_columns,
         truth,
         command,
-        scratch,
         joints,
         noise,
         tables,
@@ -1358,7 +1364,7 @@ def step_observe_episodes_parallel(
     rows stay in one core's cache."""
     n = motor_action.shape[0]
     check_levels(level_request, constants[3])
-    command, scratch = np.empty(n), np.empty((3, n))
+    command = np.empty(n)
     exhausted = 0
     for tile in prange(tiles):
         exhausted += step_observe_rows(
@@ -1383,7 +1389,6 @@ def step_observe_episodes_parallel(
             entry_columns,
             truth,
             command,
-            scratch,
             joints,
             noise,
             tables,
@@ -1415,14 +1420,16 @@ def step_observe_rows(
     entry_columns,
     truth,
     command,
-    scratch,
     joints,
     noise,
     tables,
     constants,
 ):
     """:func:`step_observe_episodes` of the rows lo <= i < hi (levels checked), with the
-    scratch of :func:`step_rows`; returns how many of them used up their noise block."""
+    scratch ``command`` of :func:`step_rows`; returns how many of them used up their noise
+    block. The true torque, deflection and stiffness that the reward is computed from go
+    straight to ``truth[:3]``: the observation does not move the joints, so they are the truth
+    at ``column + 1`` too."""
     step_rows(
         lo,
         hi,
@@ -1440,7 +1447,7 @@ def step_observe_rows(
         truncated,
         frozen,
         command,
-        scratch,
+        truth[:3],
         joints,
         tables,
         constants,
@@ -1460,5 +1467,5 @@ def step_observe_rows(
         tables,
         constants,
     )
-    truth_rows(lo, hi, truth, column + 1, windows[0], joints, tables, constants)
+    truth_rest_rows(lo, hi, truth, column + 1, windows[0], joints)
     return exhausted
