@@ -7,6 +7,7 @@ Usage::
     python benchmarks/env_speed.py --quick    # fewer steps, 1 repeat (smoke test)
     python benchmarks/env_speed.py --json out.json
     python benchmarks/env_speed.py --only long   # only the long runs at N = 4096
+    python benchmarks/env_speed.py --fresh-processes   # each repeat in a new process
 
 Cases (ratio = ours / counterpart, or counterpart / ours for times, so > 1 is faster):
 
@@ -36,7 +37,10 @@ Cases (ratio = ours / counterpart, or counterpart / ours for times, so > 1 is fa
   with 1 thread against torch's default of 2 (why ``train.py`` and ``evaluate.py`` use 1).
 
 Each measurement runs 5 warm-up steps first (numba's one-time compilation or cache load is not
-counted). Floors (issue 15): single >= 0.9; vector long at N = 4096 >= 0.8; training-preset
+counted). On this VM the threaded long run's rate is bimodal from one process to the next
+(README, "Speed"), so the repeats of one process can all land in one mode:
+``--fresh-processes`` runs each repeat in a new (spawned) process, and its medians are over
+processes. Floors (issue 15): single >= 0.9; vector long at N = 4096 >= 0.8; training-preset
 reset <= 0.25 s; residual >= 10,000 steps/s.
 """
 
@@ -44,6 +48,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import multiprocessing
 import os
 import platform
 import statistics
@@ -362,12 +367,21 @@ def main() -> None:
     parser.add_argument("--repeat", type=int, help="repeats, medians reported (default 3)")
     parser.add_argument("--json", metavar="PATH", help="also write the results as JSON")
     parser.add_argument(
+        "--fresh-processes", action="store_true",
+        help="run each repeat in a new process (medians over processes)",
+    )  # fmt: skip
+    parser.add_argument(
         "--only", nargs="+", choices=GROUPS, default=list(GROUPS), metavar="GROUP",
         help=f"measure only these case groups, of {list(GROUPS)} (default: all)",
     )  # fmt: skip
     args = parser.parse_args()
     repeats = args.repeat or (1 if args.quick else 3)
-    runs = [measure(args.quick, tuple(args.only)) for _ in range(repeats)]
+    groups = tuple(args.only)
+    if args.fresh_processes:  # a new worker per repeat (maxtasksperchild=1), one at a time
+        with multiprocessing.get_context("spawn").Pool(1, maxtasksperchild=1) as pool:
+            runs = [pool.apply(measure, (args.quick, groups)) for _ in range(repeats)]
+    else:
+        runs = [measure(args.quick, groups) for _ in range(repeats)]
     rows = summarize(runs)
     ppo = {
         side: {k: median_of(runs, *keys, k) for k in runs[0]["ppo"]["ours"]}
@@ -384,6 +398,7 @@ def main() -> None:
         "numpy": np.__version__,
         "gymnasium": gym.__version__,
         "repeats": repeats,
+        "fresh_processes": args.fresh_processes,
         "rows": rows,
         "ppo_shares": ppo,
         "runs": runs,
