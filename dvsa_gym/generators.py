@@ -298,6 +298,13 @@ class RowGenerators(Sequence):
             self.states[i] = (s >> 64, s & _WORD, inc >> 64, inc & _WORD)
         self._ahead[rows] = True
 
+    def states_of(self, rows: np.ndarray) -> np.ndarray:
+        """:attr:`states` with the newest state of every one of ``rows`` (R,) intp in it, for
+        a compiled draw on them (their Generators are behind until taken out). Needs
+        :attr:`compiled`."""
+        self._load(rows)
+        return self.states
+
     def standard_normal_rows(self, rows: np.ndarray, out: np.ndarray) -> np.ndarray:
         """``self[rows[r]].standard_normal(out=out[r])`` for every r, in one compiled call:
         ``rows`` (R,) distinct row indices, ``out`` (R, ...) float64, C-contiguous."""

@@ -16,7 +16,9 @@ What is implemented (equations of ``docs/model.md``):
 - :func:`true_torques`: the true torque, deflection and stiffness (Eq. M3);
 - :func:`step_episodes`, :func:`observe_episodes`, :func:`episode_truth`: the task around the
   joints: action scaling (Eq. A1), reward (Eqs. R1, R2), termination, scenario look-ups and the
-  observation.
+  observation;
+- :func:`reset_joint_rows`, :func:`restart_rows`: resets, the second the whole of a vector
+  env's autoreset (scenario draw, batch arrays, joints, episode counters, window columns).
 
 The batch functions take whole arrays and are called once per step (also from one another);
 only scalar helpers are called once per row, because handing arrays to a compiled function costs
@@ -27,9 +29,12 @@ rows into one tile per numba thread and call the same per-row workers (``*_rows`
 lo <= i < hi) that the serial kernels call over all rows. The workers take lo and hi as
 unsigned integers (``np.uintp``): numba adds NumPy's negative-index wraparound to every array
 index it cannot prove non-negative, and with signed bounds that made the fused step 25 %
-slower. All kernels live in this one module on purpose: numba's cache
-is keyed on the source file of the compiled function only, so a kernel in another file would
-keep running a stale copy of a function edited here.
+slower. The kernels live in this one module on purpose: numba's cache is keyed on the source
+file of the compiled function only, so a kernel in another file would keep running a stale copy
+of a function edited here. The one exception is :func:`restart_rows`, which calls the compiled
+draws of :mod:`dvsa_gym.generators` and :mod:`dvsa_gym.scenarios.kernels`: this file holds
+:data:`CALLEE_SOURCES_SHA256`, the hash of those two files, which a test checks, so that an edit
+there is an edit here too and the cache is rebuilt.
 
 The kernels take the simulator's arrays as tuples, in these orders (built by
 ``Simulator._joints()``, ``Simulator._tables()``, ``Simulator._noise()`` and
@@ -56,6 +61,9 @@ import numpy as np
 from numba import njit, prange
 from numba.extending import register_jitable
 
+from dvsa_gym import generators
+from dvsa_gym.scenarios import kernels as scenario_kernels
+
 TH_M, W_M, TH_L, W_L = 0, 1, 2, 3
 """State components x = [th_m, w_m, th_l, w_l] (same order as :mod:`dvsa_gym.dynamics`)."""
 PLACE_TILE = 32
@@ -68,6 +76,11 @@ PARALLEL_MIN_ROWS = 2048
 """Batches of at least this many rows step, observe and refill on numba's threads (the
 ``*_parallel`` kernels, docs/env.md "Threads", where the choice is measured). Each row's
 arithmetic is the same either way, so the numbers are too."""
+CALLEE_SOURCES = ("generators.py", "scenarios/kernels.py")
+"""The files (under ``dvsa_gym/``) whose compiled functions :func:`restart_rows` calls."""
+CALLEE_SOURCES_SHA256 = "fdf49b7133aad0ed80382caf23e56e98219831445d11eef48e0f6932ef9ec5e0"
+"""SHA-256 of :data:`CALLEE_SOURCES`' bytes, one after the other (module docstring; checked by
+``tests/test_env.py``, which gives the new value after an edit there)."""
 SWITCH_DONE_TOLERANCE = 1e-12
 """[s] a switch ends when its elapsed time reaches switch_duration within this rounding slack."""
 
@@ -1469,3 +1482,100 @@ def step_observe_rows(
     )
     truth_rest_rows(lo, hi, truth, column + 1, windows[0], joints)
     return exhausted
+
+
+# ------------------------------------------------------------------ resets
+@njit(cache=True, error_model="numpy")
+def reset_joint_rows(rows, level, contact, joints, noise_left):
+    """:meth:`dvsa_gym.simulator.Simulator.reset` of the joints ``rows`` (R,): at rest,
+    undeflected, idle at ``level`` (R,) with contact ``contact`` (R,), no switch, delayed
+    command, applied torque or time, and a fresh noise block due at the next reading."""
+    (
+        state,
+        joint_level,
+        target,
+        switch_elapsed,
+        in_contact,
+        contact_angle,
+        pending_command,
+        motor_torque,
+        switch_blocked,
+        time,
+    ) = joints
+    for r in range(rows.shape[0]):
+        i = rows[r]
+        for k in range(state.shape[1]):
+            state[i, k] = 0.0
+        joint_level[i] = level[r]
+        target[i] = level[r]
+        in_contact[i] = contact[r]
+        switch_elapsed[i] = 0.0
+        contact_angle[i] = 0.0
+        pending_command[i] = 0.0
+        motor_torque[i] = 0.0
+        time[i] = 0.0
+        switch_blocked[i] = False
+        noise_left[i] = 0
+
+
+@njit(cache=True, error_model="numpy")
+def restart_rows(rows, column, states, generator, batch, joints, noise_left, episodes, windows,
+                 grid):  # fmt: skip
+    """A partial reset of a task whose scenarios are generated, in one call: the new episodes
+    of ``rows`` (R,) start at window column ``column``, with the numbers of
+    :meth:`dvsa_gym.task.Task.reset` (a test compares the two).
+
+    1. Each row draws its scenario's uniforms from its PCG64 state (``states`` (N, 4),
+       :func:`dvsa_gym.generators.random_rows`) and the generator turns them into scenario
+       table rows (:func:`dvsa_gym.scenarios.kernels.draw_rows`, ``generator`` = (num_levels,
+       duration, constants, envelope, table width)).
+    2. The table rows are stored and written into the batch arrays
+       (:func:`dvsa_gym.scenarios.kernels.write_rows`; ``batch`` = (table (N, width), caps,
+       header, piece starts, coefficients, requests, events, sides, flags)).
+    3. The joints are reset at the scenarios' initial level and contact
+       (:func:`reset_joint_rows`).
+    4. The episodes start (``episodes`` = (step_count, max_steps, window_start,
+       requested_level)): step 0, max_steps = max(1, rint(duration / T)), window column 0 at
+       step -``column``, the requested level the initial one.
+    5. The window columns ``column`` up to the frontier are sampled (:func:`fill_reference`,
+       to the preview beyond, and :func:`fill_schedules`; ``grid`` = (control period T [s],
+       frontier, preview columns)).
+    """
+    num_levels, duration, constants, envelope, width = generator
+    table, caps, header, piece_start, coefficients, requests, events, sides, flags = batch
+    step_count, max_steps, window_start, requested_level = episodes
+    control_period, frontier, preview_columns = grid
+    initial_duration, initial_level, initial_contact = header
+    n = rows.shape[0]
+    uniforms = np.empty((n, scenario_kernels.UNIFORMS))
+    generators.random_rows(states, rows, uniforms)
+    drawn = np.empty((n, width))
+    scenario_kernels.draw_rows(uniforms, num_levels, duration, constants, envelope, drawn)
+    for r in range(n):
+        table[rows[r]] = drawn[r]
+    scenario_kernels.write_rows(
+        rows, drawn, caps, header, piece_start, coefficients, requests, events, sides, flags
+    )
+    level, contact = np.empty(n, dtype=np.intp), np.empty(n, dtype=np.bool_)
+    for r in range(n):
+        i = rows[r]
+        level[r], contact[r] = initial_level[i], initial_contact[i]
+        step_count[i] = 0
+        max_steps[i] = max(1.0, np.rint(initial_duration[i] / control_period))
+        window_start[i] = -column
+        requested_level[i] = initial_level[i]
+    reset_joint_rows(rows, level, contact, joints, noise_left)
+    fill_reference(rows, column, window_start, control_period, piece_start, coefficients,
+                   windows[0], frontier + preview_columns)  # fmt: skip
+    fill_schedules(
+        rows,
+        column,
+        window_start,
+        control_period,
+        (initial_level, requests[0], requests[1]),
+        (initial_contact, events[0], events[1]),
+        sides[0],
+        sides[1],
+        (windows[1], windows[2], windows[3], windows[4]),
+        frontier,
+    )

@@ -243,15 +243,8 @@ class Simulator:
             raise ValueError(
                 f"initial_level must be in [0, {self.params.num_levels - 1}], got {level}"
             )
-        self.state[rows] = 0.0
-        self.level[rows] = level
-        self.target[rows] = level
-        self.contact[rows] = _at_rows(initial_contact, n, rows, bool)
-        for array in (self.switch_elapsed, self.contact_angle, self.pending_command,
-                      self.motor_torque, self.time):  # fmt: skip
-            array[rows] = 0.0
-        self.switch_blocked[rows] = False
-        self._noise_left[rows] = 0
+        contact = _at_rows(initial_contact, n, rows, bool)
+        kernels.reset_joint_rows(rows, level, contact, self._joints(), self._noise_left)
         self._noise_due = self._noisy
         if self.nonidealities.randomizes:
             self._randomize(rngs, rows, self.nonidealities.param_randomization)

@@ -17,6 +17,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from dvsa_gym import kernels
+from dvsa_gym.generators import RowGenerators
 from dvsa_gym.observation import DEFAULT_PREVIEW_TIMES, ObservationLayout
 from dvsa_gym.params import (
     DVSAParams,
@@ -32,7 +33,7 @@ from dvsa_gym.scenarios import (
     ScenarioBatch,
     load_scenario,
 )
-from dvsa_gym.scenarios.generator import DESCRIPTIONS, draw_tables
+from dvsa_gym.scenarios.generator import DESCRIPTIONS, draw_tables, generator_arguments
 from dvsa_gym.scenarios.kernels import GENERATED_CAPS
 from dvsa_gym.simulator import Simulator, per_row
 
@@ -259,6 +260,13 @@ class Task:
         )
         self.batch = ScenarioBatch(self._fixed_scenarios or [_placeholder()] * num_envs)
         """The scenario of every row (for a generator, drawn anew at each reset)."""
+        self._generator = (
+            None
+            if self._fixed_scenarios is not None
+            else generator_arguments(config.scenario, self.params.num_levels,
+                                     config.random_duration)
+        )  # fmt: skip
+        """The generator's arguments of :func:`kernels.restart_rows` (None: fixed scenarios)."""
         self.step_count = np.zeros(num_envs, dtype=np.int64)
         self.max_steps = np.ones(num_envs, dtype=np.int64)
         self.requested_level = np.zeros(num_envs, dtype=np.intp)
@@ -345,6 +353,9 @@ class Task:
             return
         # before the step counts of ``rows`` go back to 0
         column = self._column() if start_column is None else start_column
+        if self._restarts_compiled(rngs, rows):
+            self._restart(rngs, rows, column)
+            return
         if self._fixed_scenarios is None:  # a generator: one table row per reset row
             name = self.config.scenario
             duration = self.config.random_duration
@@ -367,6 +378,36 @@ class Task:
             self._window_start[rows] = -column
             self._fill_window(rows, column)
         self.requested_level[rows] = initial_level[rows]
+
+    def _restarts_compiled(self, rngs: Sequence[np.random.Generator], rows: np.ndarray) -> bool:
+        """Whether a reset of ``rows`` is :meth:`_restart`'s one compiled call: some rows, not
+        all, start over mid-window in a task whose scenarios are generated and whose plants
+        are not randomized, with PCG64 :class:`RowGenerators` (the autoresets of a vector env)."""
+        return (
+            self._generator is not None
+            and 0 < rows.size < self.num_envs
+            and self._frontier > 0
+            and isinstance(rngs, RowGenerators)
+            and rngs.compiled
+            and not self.nonidealities.randomizes
+            and self.batch._caps == GENERATED_CAPS
+        )
+
+    def _restart(self, rngs: RowGenerators, rows: np.ndarray, column: int) -> None:
+        """:meth:`reset` of ``rows`` at window column ``column`` when
+        :meth:`_restarts_compiled`: the scenario draws, the batch's arrays, the joints, the
+        episode counters and the window columns in one call (:func:`kernels.restart_rows`,
+        the same numbers)."""
+        sim, batch = self.sim, self.batch
+        grid = (self.config.control_period, self._frontier, self._preview_columns)
+        kernels.restart_rows(rows, column, rngs.states_of(rows), self._generator,
+                             batch._writer_arrays(), sim._joints(), sim._noise_left,
+                             self._episodes(), self._windows, grid)  # fmt: skip
+        name = self.config.scenario
+        batch._named(rows, name, DESCRIPTIONS[name])
+        batch._update_flags()
+        sim._noise_due = sim._noisy
+        self._has_contact_events = batch.has_contact_events
 
     def _column(self) -> int:
         """The window column of the current step, the same for every row."""

@@ -406,3 +406,52 @@ def test_a_reset_of_no_rows_changes_nothing(nonidealities):
     assert np.array_equal(task.sim.state, before[0])
     assert np.array_equal(task.step_count, before[1])
     assert task.scenarios == before[2]
+
+
+@pytest.mark.parametrize("scenario", ["random", "random-envelope"])
+def test_a_compiled_restart_gives_the_numbers_of_the_general_reset(monkeypatch, scenario):
+    """A partial reset of a task with generated scenarios and RowGenerators (a vector env's
+    autoresets) is one compiled call (Task._restart, kernels.restart_rows); with it turned
+    off, 500 steps in which random rows restart at random columns give the same outputs, bit
+    for bit."""
+    from dvsa_gym.generators import RowGenerators
+
+    def rollout(compiled: bool) -> tuple[list[np.ndarray], int]:
+        taken = []
+        compiled_restart = Task._restart
+        monkeypatch.setattr(Task, "_restart", lambda *a: taken.append(1) or compiled_restart(*a))
+        if not compiled:
+            monkeypatch.setattr(Task, "_restarts_compiled", lambda self, rngs, rows: False)
+        task = Task(TaskConfig(scenario=scenario, random_duration=0.05), 9)
+        rngs = RowGenerators(np.random.default_rng(40 + i) for i in range(9))
+        task.reset(rngs)
+        rng = np.random.default_rng(6)
+        out = []
+        for _ in range(500):  # a window refill every 64 columns
+            motor = rng.uniform(-1, 1, size=9)
+            level = rng.integers(0, 4, size=9).astype(np.intp)
+            obs, truth = np.empty((9, task.layout.size), dtype=np.float32), np.empty((6, 9))
+            restart = rng.random(9) < 0.05
+            out += [*task.step_observe(motor, level, rngs, obs, truth, restart), obs, truth]
+        monkeypatch.undo()
+        return out, len(taken)
+
+    (compiled, restarts), (general, none) = rollout(True), rollout(False)
+    assert restarts > 100 and none == 0
+    for a, b in zip(compiled, general, strict=True):
+        np.testing.assert_array_equal(a, b)
+
+
+def test_the_kernels_cache_key_covers_the_compiled_code_they_call_in_other_files():
+    """numba's cache of dvsa_gym/kernels.py is keyed on that file alone, and restart_rows calls
+    compiled functions of other files: kernels.CALLEE_SOURCES_SHA256 is their hash, so that
+    editing them means editing kernels.py (and its cache is rebuilt)."""
+    import hashlib
+    from pathlib import Path
+
+    package = Path(kernels.__file__).parent
+    digest = hashlib.sha256(b"".join((package / f).read_bytes() for f in kernels.CALLEE_SOURCES))
+    assert kernels.CALLEE_SOURCES_SHA256 == digest.hexdigest(), (
+        f"a file restart_rows calls changed: set CALLEE_SOURCES_SHA256 in dvsa_gym/kernels.py "
+        f'to "{digest.hexdigest()}"'
+    )

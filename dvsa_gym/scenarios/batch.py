@@ -143,10 +143,31 @@ class ScenarioBatch:
             raise ValueError(f"table must have shape ({rows.size}, width of {caps}), got "
                              f"{table.shape}")  # fmt: skip
         self._write(rows, table, caps)
+        self._named(rows, name, description)
+
+    def _named(self, rows: np.ndarray, name: str, description: str) -> None:
+        """Name the generated table rows just written for ``rows`` (their :class:`Scenario`
+        objects are built when asked for)."""
         names = (name, description)
         for row in rows.tolist():
             self._scenarios[row] = None
             self._names[row] = names
+
+    def _writer_arrays(self) -> tuple:
+        """The stored table and the arrays :func:`dvsa_gym.scenarios.kernels.write_rows`
+        writes, in the order of :func:`dvsa_gym.kernels.restart_rows`'s ``batch``: (table,
+        caps, header, piece starts, coefficients, requests, events, sides, flags)."""
+        return (
+            self._table,
+            self._caps,
+            (self.duration, self.initial_level, self.initial_contact),
+            self._piece_start,
+            self._coefficients,
+            (self._request_t, self._request_level),
+            (self._event_t, self._event_on),
+            self._disturbance_sides,
+            self._flags,
+        )
 
     def _row_indices(self, rows: np.ndarray | Sequence[int]) -> np.ndarray:
         if isinstance(rows, np.ndarray) and rows.dtype == np.intp and rows.ndim == 1:
@@ -179,14 +200,7 @@ class ScenarioBatch:
         scenario_kernels.write_rows(
             np.ascontiguousarray(rows, dtype=np.intp),
             np.ascontiguousarray(table),
-            self._caps,
-            (self.duration, self.initial_level, self.initial_contact),
-            self._piece_start,
-            self._coefficients,
-            (self._request_t, self._request_level),
-            (self._event_t, self._event_on),
-            self._disturbance_sides,
-            self._flags,
+            *self._writer_arrays()[1:],
         )
         self._update_flags()
 

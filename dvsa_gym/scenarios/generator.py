@@ -82,19 +82,31 @@ def draw_tables(
     uniforms (``random(UNIFORMS)``; a batch's :class:`~dvsa_gym.generators.RowGenerators` draws
     them in one compiled call, :func:`~dvsa_gym.generators.draw_random`), and one compiled call
     turns the blocks into scenarios (:func:`dvsa_gym.scenarios.kernels.draw_rows`)."""
+    num_levels, duration, constants, envelope, width = generator_arguments(
+        name, num_levels, duration
+    )
+    rows = np.arange(len(rngs)) if rows is None else rows
+    uniforms = draw_random(rngs, rows, np.empty((rows.size, kernels.UNIFORMS)))
+    table = np.empty((rows.size, width))
+    kernels.draw_rows(uniforms, num_levels, duration, constants, envelope, table)
+    return table
+
+
+def generator_arguments(
+    name: str, num_levels: int = NUM_PAPER_LEVELS, duration: float = 2.0
+) -> tuple[int, float, np.ndarray, bool, int]:
+    """What :func:`dvsa_gym.scenarios.kernels.draw_rows` needs besides the uniforms, for the
+    generator ``name`` (checked): (num_levels, duration [s], constants, envelope, the table
+    width of :data:`GENERATED_CAPS`), the ``generator`` of :func:`dvsa_gym.kernels.restart_rows`."""
     if name not in GENERATORS:
         raise ValueError(f"unknown scenario generator {name!r}; choose one of {list(GENERATORS)}")
     num_levels = _integer("num_levels", num_levels)
     if num_levels < 1:
         raise ValueError(f"num_levels must be >= 1, got {num_levels}")
     duration = _positive("duration", duration)
-    rows = np.arange(len(rngs)) if rows is None else rows
-    uniforms = draw_random(rngs, rows, np.empty((rows.size, kernels.UNIFORMS)))
-    table = np.empty((rows.size, tables.layout(GENERATED_CAPS)[-1]))
     envelope = name == ENVELOPE_SCENARIO
-    kernels.draw_rows(uniforms, num_levels, duration, _generator_constants(envelope), envelope,
-                      table)  # fmt: skip
-    return table
+    width = tables.layout(GENERATED_CAPS)[-1]
+    return num_levels, duration, _generator_constants(envelope), envelope, width
 
 
 def _one(name: str, rng: np.random.Generator, num_levels: int, duration: float) -> Scenario:
