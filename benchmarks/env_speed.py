@@ -16,7 +16,9 @@ Cases (ratio = ours / counterpart, or counterpart / ours for times, so > 1 is fa
 - ``vector``: ``gym.make_vec(..., vectorization_mode="vector_entry_point")`` against
   Gymnasium's ``CartPoleVectorEnv`` at N = 1, 64, 1024, 4096 (short runs, no refills);
 - ``vector long``: N = 4096 over 20,500 steps (--quick: 0.05 s episodes, 1,100 steps), so the
-  run includes 20 scenario-window refills and an autoreset of every row;
+  run includes 20 scenario-window refills and an autoreset of every row; ``CartPoleVectorEnv``
+  and the two DVSA runs take turns of 2,050 steps (10 rounds), so that the VM's drift in speed
+  hits all three alike (before 2026-12-24 they ran one after the other);
 - ``vector long, ideal``: the same run with ``nonidealities="ideal"`` (no sensor noise, like
   CartPole), and ``sensor noise alone``: the rate that drawing the realistic preset's noise
   allows by itself (3 float64 normals per row and step from each row's own Generator, compiled
@@ -70,6 +72,8 @@ from dvsa_gym.generators import RowGenerators, draw_standard_normal  # noqa: E40
 
 VECTOR_SIZES = (1, 64, 1024, 4096)
 LONG_N = 4096
+LONG_ROUNDS = 10
+"""Turns of the long runs (``interleaved_vector_rates``): 2,050 steps of each env per turn."""
 PRESETS = ("ideal", "realistic", "training")
 
 
@@ -103,6 +107,37 @@ def vector_env_rate(env_id: str, num_envs: int, iterations: int, **kwargs) -> fl
     rate = iterations * num_envs / (time.perf_counter() - start)
     env.close()
     return rate
+
+
+def interleaved_vector_rates(
+    cases: dict[str, tuple[str, dict]], num_envs: int, iterations: int, rounds: int
+) -> dict[str, float]:
+    """Env-steps/s of several vector envs (``cases``: label -> (env id, kwargs)) over
+    ``iterations`` steps each, taken in ``rounds`` turns of ``iterations // rounds`` steps per
+    env, so that a drift of the machine's speed (seconds on this VM) hits each env alike; each
+    env still runs its steps in order, so its refills and autoresets are those of one long run."""
+    envs = {}
+    for label, (env_id, kwargs) in cases.items():
+        env = gym.make_vec(
+            env_id, num_envs=num_envs, vectorization_mode="vector_entry_point", **kwargs
+        )
+        env.action_space.seed(0)
+        env.reset(seed=0)
+        actions = [env.action_space.sample() for _ in range(16)]
+        for i in range(5):  # warm-up
+            env.step(actions[i % 16])
+        envs[label] = (env, actions)
+    seconds = dict.fromkeys(cases, 0.0)
+    per_round = iterations // rounds
+    for round_ in range(rounds):
+        for label, (env, actions) in envs.items():
+            start = time.perf_counter()
+            for i in range(round_ * per_round, (round_ + 1) * per_round):
+                env.step(actions[i % 16])
+            seconds[label] += time.perf_counter() - start
+    for env, _ in envs.values():
+        env.close()
+    return {label: rounds * per_round * num_envs / s for label, s in seconds.items()}
 
 
 def noise_rate(num_envs: int, block: int = 256, compiled: bool = True) -> float:
@@ -261,11 +296,19 @@ def measure(quick: bool, groups: tuple[str, ...] = GROUPS) -> dict[str, object]:
     if "long" in groups:
         long = {"random_duration": 0.05} if quick else {}
         iterations = 1_100 if quick else 20_500
-        cartpole = vector_env_rate("CartPole-v1", LONG_N, iterations)
-        ours = vector_env_rate("DVSA-Torque-v0", LONG_N, iterations, **long)
+        rates = interleaved_vector_rates(
+            {
+                "reference": ("CartPole-v1", {}),
+                "ours": ("DVSA-Torque-v0", long),
+                "ideal": ("DVSA-Torque-v0", {"nonidealities": "ideal", **long}),
+            },
+            LONG_N,
+            iterations,
+            LONG_ROUNDS,
+        )
+        cartpole, ours = rates["reference"], rates["ours"]
         out["vector_long"] = {"reference": cartpole, "ours": ours, "iterations": iterations}
-        ideal = vector_env_rate("DVSA-Torque-v0", LONG_N, iterations, nonidealities="ideal", **long)
-        out["vector_long_ideal"] = {"reference": cartpole, "ours": ideal}
+        out["vector_long_ideal"] = {"reference": cartpole, "ours": rates["ideal"]}
         out["noise"] = {"reference": cartpole, "ours": noise_rate(LONG_N)}
         out["noise_numpy"] = {"reference": cartpole, "ours": noise_rate(LONG_N, compiled=False)}
     if "reset" in groups:
