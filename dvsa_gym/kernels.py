@@ -1490,18 +1490,8 @@ def reset_joint_rows(rows, level, contact, joints, noise_left):
     """:meth:`dvsa_gym.simulator.Simulator.reset` of the joints ``rows`` (R,): at rest,
     undeflected, idle at ``level`` (R,) with contact ``contact`` (R,), no switch, delayed
     command, applied torque or time, and a fresh noise block due at the next reading."""
-    (
-        state,
-        joint_level,
-        target,
-        switch_elapsed,
-        in_contact,
-        contact_angle,
-        pending_command,
-        motor_torque,
-        switch_blocked,
-        time,
-    ) = joints
+    (state, joint_level, target, switch_elapsed, in_contact, contact_angle, pending_command,
+     motor_torque, switch_blocked, time) = joints  # fmt: skip
     for r in range(rows.shape[0]):
         i = rows[r]
         for k in range(state.shape[1]):
