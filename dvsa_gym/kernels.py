@@ -79,8 +79,9 @@ arithmetic is the same either way, so the numbers are too."""
 CALLEE_SOURCES = ("generators.py", "scenarios/kernels.py")
 """The files (under ``dvsa_gym/``) whose compiled functions :func:`restart_rows` calls."""
 CALLEE_SOURCES_SHA256 = "fdf49b7133aad0ed80382caf23e56e98219831445d11eef48e0f6932ef9ec5e0"
-"""SHA-256 of :data:`CALLEE_SOURCES`' bytes, one after the other (module docstring; checked by
-``tests/test_env.py``, which gives the new value after an edit there)."""
+"""SHA-256 of :data:`CALLEE_SOURCES`' bytes with ``\\n`` line ends, one file after the other
+(module docstring; checked by ``tests/test_env.py``, which gives the new value after an edit
+there)."""
 SWITCH_DONE_TOLERANCE = 1e-12
 """[s] a switch ends when its elapsed time reaches switch_duration within this rounding slack."""
 

@@ -450,7 +450,10 @@ def test_the_kernels_cache_key_covers_the_compiled_code_they_call_in_other_files
     from pathlib import Path
 
     package = Path(kernels.__file__).parent
-    digest = hashlib.sha256(b"".join((package / f).read_bytes() for f in kernels.CALLEE_SOURCES))
+    sources = (
+        (package / f).read_bytes().replace(b"\r\n", b"\n") for f in kernels.CALLEE_SOURCES
+    )  # with \n line ends, as git stores them (a checkout with CRLF ends hashes the same)
+    digest = hashlib.sha256(b"".join(sources))
     assert kernels.CALLEE_SOURCES_SHA256 == digest.hexdigest(), (
         f"a file restart_rows calls changed: set CALLEE_SOURCES_SHA256 in dvsa_gym/kernels.py "
         f'to "{digest.hexdigest()}"'
