@@ -17,8 +17,9 @@ What is implemented (equations of ``docs/model.md``):
 - :func:`step_episodes`, :func:`observe_episodes`, :func:`episode_truth`: the task around the
   joints: action scaling (Eq. A1), reward (Eqs. R1, R2), termination, scenario look-ups and the
   observation;
-- :func:`reset_joint_rows`, :func:`restart_rows`: resets, the second the whole of a vector
-  env's autoreset (scenario draw, batch arrays, joints, episode counters, window columns).
+- :func:`reset_joint_rows`, :func:`start_episode_rows`, :func:`restart_rows`: resets, the
+  last the whole of a vector env's autoreset (scenario draw, batch arrays, joints, episode
+  counters, window columns).
 
 The batch functions take whole arrays and are called once per step (also from one another);
 only scalar helpers are called once per row, because handing arrays to a compiled function costs
@@ -1510,6 +1511,21 @@ def reset_joint_rows(rows, level, contact, joints, noise_left):
 
 
 @njit(cache=True, error_model="numpy")
+def start_episode_rows(rows, column, duration, initial_level, control_period, episodes):
+    """New episodes in ``rows`` (R,), at window column ``column`` of the shared grid: in
+    ``episodes`` = (step_count, max_steps, window_start, requested_level), step 0, max_steps =
+    max(1, rint(duration / T)) of the scenario's ``duration`` (N,) [s], window column 0 at step
+    -``column``, and the requested level the scenario's ``initial_level`` (N,)."""
+    step_count, max_steps, window_start, requested_level = episodes
+    for r in range(rows.shape[0]):
+        i = rows[r]
+        step_count[i] = 0
+        max_steps[i] = max(1.0, np.rint(duration[i] / control_period))
+        window_start[i] = -column
+        requested_level[i] = initial_level[i]
+
+
+@njit(cache=True, error_model="numpy")
 def restart_rows(rows, column, states, generator, batch, joints, noise_left, episodes, windows,
                  grid):  # fmt: skip
     """A partial reset of a task whose scenarios are generated, in one call: the new episodes
@@ -1525,16 +1541,14 @@ def restart_rows(rows, column, states, generator, batch, joints, noise_left, epi
        header, piece starts, coefficients, requests, events, sides, flags)).
     3. The joints are reset at the scenarios' initial level and contact
        (:func:`reset_joint_rows`).
-    4. The episodes start (``episodes`` = (step_count, max_steps, window_start,
-       requested_level)): step 0, max_steps = max(1, rint(duration / T)), window column 0 at
-       step -``column``, the requested level the initial one.
+    4. The episodes start (:func:`start_episode_rows`).
     5. The window columns ``column`` up to the frontier are sampled (:func:`fill_reference`,
        to the preview beyond, and :func:`fill_schedules`; ``grid`` = (control period T [s],
        frontier, preview columns)).
     """
     num_levels, duration, constants, envelope, width = generator
     table, caps, header, piece_start, coefficients, requests, events, sides, flags = batch
-    step_count, max_steps, window_start, requested_level = episodes
+    window_start = episodes[2]
     control_period, frontier, preview_columns = grid
     initial_duration, initial_level, initial_contact = header
     n = rows.shape[0]
@@ -1549,13 +1563,9 @@ def restart_rows(rows, column, states, generator, batch, joints, noise_left, epi
     )
     level, contact = np.empty(n, dtype=np.intp), np.empty(n, dtype=np.bool_)
     for r in range(n):
-        i = rows[r]
-        level[r], contact[r] = initial_level[i], initial_contact[i]
-        step_count[i] = 0
-        max_steps[i] = max(1.0, np.rint(initial_duration[i] / control_period))
-        window_start[i] = -column
-        requested_level[i] = initial_level[i]
+        level[r], contact[r] = initial_level[rows[r]], initial_contact[rows[r]]
     reset_joint_rows(rows, level, contact, joints, noise_left)
+    start_episode_rows(rows, column, initial_duration, initial_level, control_period, episodes)
     fill_reference(rows, column, window_start, control_period, piece_start, coefficients,
                    windows[0], frontier + preview_columns)  # fmt: skip
     fill_schedules(

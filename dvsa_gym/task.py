@@ -364,20 +364,15 @@ class Task:
         batch = self.batch
         initial_level = batch.initial_level  # (N,) int64: read by the simulator at ``rows``
         self.sim.reset(rngs, initial_level, batch.initial_contact, mask)
-        self.step_count[rows] = 0
-        dt = self.config.control_period
-        self.max_steps[rows] = np.maximum(1, np.rint(batch.duration[rows] / dt))
         self._has_contact_events = batch.has_contact_events
-        if rows.size == n:  # every row starts at step 0: restart the window grid
-            self._window_start[:] = 0
+        # every row at step 0 restarts the window grid; else the new episodes start at the
+        # current column of the shared grid
+        first = 0 if rows.size == n else column
+        kernels.start_episode_rows(rows, first, batch.duration, initial_level,
+                                   self.config.control_period, self._episodes())  # fmt: skip
+        if rows.size == n or self._frontier == 0:  # a new grid, or no row has started yet
             self._frontier = self._chunk
-            self._fill_window(rows, 0)
-        else:  # the new episodes start at the current column of the shared grid
-            if self._frontier == 0:  # no row has started yet
-                self._frontier = self._chunk
-            self._window_start[rows] = -column
-            self._fill_window(rows, column)
-        self.requested_level[rows] = initial_level[rows]
+        self._fill_window(rows, first)
 
     def _restarts_compiled(self, rngs: Sequence[np.random.Generator], rows: np.ndarray) -> bool:
         """Whether a reset of ``rows`` is :meth:`_restart`'s one compiled call: some rows, not
