@@ -7,8 +7,9 @@ run at N = 4096 with random actions, with the rows reset per step, and of the tr
 It ends with timings, not profiled: the training envs' decisions/s plain and with
 ``--reward-baseline`` (Eq. RL10), one frontier refill of the scenario windows at N = 4096, and
 the fused step kernel at N = 4096 on one thread and on numba's threads, the parts of the long
-run's step timed around their calls, the fused kernel against its three passes, and the env
-at N = 512 ... 4096 on the serial and on the threaded kernels.
+run's step timed around their calls, the fused kernel against its three passes, the compiled
+restarts against the general reset, the realistic preset's parts (and its noise refills off),
+and the env at N = 512 ... 4096 on the serial and on the threaded kernels.
 
 The rates themselves come from ``benchmarks/env_speed.py``; this prints the top functions by own
 time, with their own and cumulative time per (vector) step.
@@ -45,10 +46,12 @@ def _print_top(profile: cProfile.Profile, steps: int) -> None:
         )
 
 
-def _random_action_env(num_envs: int) -> tuple[gym.vector.VectorEnv, list]:
-    """The native vector env reset with seed 0, 16 pre-sampled random actions, and 5 warm-up
-    steps taken (numba's compilation or cache load is not timed)."""
-    env = gym.make_vec("DVSA-Torque-v0", num_envs=num_envs, vectorization_mode="vector_entry_point")
+def _random_action_env(num_envs: int, **kwargs) -> tuple[gym.vector.VectorEnv, list]:
+    """The native vector env (``kwargs`` to ``gym.make_vec``) reset with seed 0, 16 pre-sampled
+    random actions, and 5 warm-up steps taken (numba's compilation or cache load is not timed)."""
+    env = gym.make_vec(
+        "DVSA-Torque-v0", num_envs=num_envs, vectorization_mode="vector_entry_point", **kwargs
+    )
     env.action_space.seed(0)
     env.reset(seed=0)
     actions = [env.action_space.sample() for _ in range(16)]
@@ -287,6 +290,61 @@ def kernel_parts(num_envs: int = 4096, rounds: int = 8, steps: int = 250) -> Non
     print(f"fused kernel and its passes, N = {num_envs}, us per step: {parts}")
 
 
+def _alternating(envs: dict[str, tuple], rounds: int = 13, steps: int = 300) -> str:
+    """µs per step of each of ``envs`` (label -> (env, actions)), in one process: ``rounds``
+    rounds of ``steps`` steps of each in turn (the first round not counted), so that the VM's
+    drift in speed hits all of them alike."""
+    import time
+
+    seconds = dict.fromkeys(envs, 0.0)
+    for round_ in range(rounds):
+        for label, (env, actions) in envs.items():
+            t0 = time.perf_counter()
+            for i in range(steps):
+                env.step(actions[i % 16])
+            if round_:
+                seconds[label] += time.perf_counter() - t0
+    counted = (rounds - 1) * steps
+    return ", ".join(f"{label} {1e6 * s / counted:.0f}" for label, s in seconds.items())
+
+
+def restart_paths(num_envs: int = 4096) -> None:
+    """The long run with the autoresets as one compiled call (``Task._restart``) against the
+    general reset (the same numbers, a test says), two envs in one process."""
+    envs = {label: _random_action_env(num_envs) for label in ("compiled restarts", "general")}
+    envs["general"][0].unwrapped.task._restarts_compiled = lambda rngs, rows: False
+    print(f"restarts, N = {num_envs}, us per step: {_alternating(envs)}")
+
+
+def realistic_parts(num_envs: int = 4096) -> None:
+    """The long run with the ``realistic`` preset and with parts of it turned off (sensor
+    noise; noise and quantization; friction) and ``ideal``, five envs in one process; and the
+    realistic run with its noise refills off (a stale ring: wrong numbers, the same reads),
+    the most that a cheaper draw could save."""
+    import dataclasses
+
+    from dvsa_gym.params import NonIdealities
+
+    realistic = NonIdealities.realistic()
+    quiet = {"deflection_noise_std": 0.0, "velocity_noise_std": 0.0}
+    variants = {
+        "realistic": realistic,
+        "no noise": dataclasses.replace(realistic, **quiet),
+        "no noise, no quantization": dataclasses.replace(
+            realistic, deflection_resolution=0.0, **quiet
+        ),
+        "no friction": dataclasses.replace(realistic, coulomb_friction=0.0),
+        "ideal": NonIdealities.ideal(),
+    }
+    envs = {k: _random_action_env(num_envs, nonidealities=v) for k, v in variants.items()}
+    print(f"preset parts, N = {num_envs}, us per step: {_alternating(envs)}")
+    for env, _ in envs.values():
+        env.close()
+    envs = {label: _random_action_env(num_envs) for label in ("realistic", "no noise refills")}
+    envs["no noise refills"][0].unwrapped.task.sim._refill_noise = lambda rngs: None
+    print(f"noise refills, N = {num_envs}, us per step: {_alternating(envs)}")
+
+
 def thread_threshold(sizes: tuple[int, ...] = (512, 1024, 2048, 4096)) -> None:
     """The native vector env's steps/s with random actions at each N, on the serial kernels and
     on the threaded ones (``kernels.PARALLEL_MIN_ROWS`` forced either way): where the threads
@@ -330,4 +388,6 @@ if __name__ == "__main__":
     fused_step()
     timed_parts()
     kernel_parts()
+    restart_paths()
+    realistic_parts()
     thread_threshold()
